@@ -1,0 +1,244 @@
+"""core.video: FrameSource on mp4 / image sequences, open_footage checks, frame ranges."""
+import os
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from markerless_mocap.core import video
+from markerless_mocap.core.errors import FootageError, MocapInputError
+from markerless_mocap.core.video import FrameSource, open_footage, parse_frame_range
+
+W, H = 96, 64
+NBITS = 8
+
+
+def encode(i, w=W, h=H):
+    """A frame showing index i as 8 big black / white blocks (robust to mp4v)."""
+    img = np.zeros((h, w, 3), np.uint8)
+    bw = w // NBITS
+    for b in range(NBITS):
+        if (i >> b) & 1:
+            img[:, b * bw:(b + 1) * bw] = 255
+    img[:4, :, 2] = 128  # a red-ish stripe so the frames are colour
+    return img
+
+
+def decode(img):
+    bw = img.shape[1] // NBITS
+    g = img[8:, :, :].mean(axis=(0, 2))
+    return sum(1 << b for b in range(NBITS) if g[b * bw + 2:(b + 1) * bw - 2].mean() > 128)
+
+
+def write_mp4(path, n, fps=25.0, size=(W, H), offset=0):
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    assert wr.isOpened()
+    for i in range(n):
+        wr.write(encode(i + offset, *size))
+    wr.release()
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def mp4(tmp_path_factory):
+    return write_mp4(tmp_path_factory.mktemp("vid") / "take.mp4", 60)
+
+
+def test_mp4_sequential_and_random(mp4):
+    with FrameSource(mp4) as src:
+        assert src.is_video and src.frame_count == 60
+        assert src.size == (W, H) and abs(src.fps - 25.0) < 1e-6
+        assert src.count_verified in ("header+last-frame", "decoded")
+        got = [decode(f) for f in src]
+        assert got == list(range(60))
+        f = src.read(5)
+        assert f.dtype == np.uint8 and f.shape == (H, W, 3)
+        rng = np.random.default_rng(0)
+        idx = list(rng.integers(0, 60, 25)) + [59, 0, 58, 1, 30, 29, 31, 13, 12, -1]
+        for i in idx:
+            assert decode(src.read(i)) == int(i) % 60, i
+        with pytest.raises(FootageError, match="take.mp4.*frame 60"):
+            src.read(60)
+    with pytest.raises(FootageError, match="closed"):
+        src.read(0)
+
+
+_RealCapture = cv2.VideoCapture
+
+
+class _BadCapture:
+    """Wraps cv2.VideoCapture: the header lies about the count (+25) and seeks land
+    3 frames late, as some containers do."""
+
+    def __init__(self, path):
+        self._c = _RealCapture(path)
+
+    def get(self, prop):
+        v = self._c.get(prop)
+        return v + 25 if prop == cv2.CAP_PROP_FRAME_COUNT else v
+
+    def set(self, prop, val):
+        if prop == cv2.CAP_PROP_POS_FRAMES:
+            val += 3
+        return self._c.set(prop, val)
+
+    def __getattr__(self, name):
+        return getattr(self._c, name)
+
+
+def test_unreliable_seek_and_wrong_count_fallback(mp4, monkeypatch):
+    monkeypatch.setattr(video.cv2, "VideoCapture", _BadCapture)
+    with FrameSource(mp4) as src:
+        assert src.seek_reliable is False
+        assert src.count_verified == "decoded"
+        assert src.frame_count == 60
+        for i in [40, 3, 59, 10, 11, 30, 0, 45]:
+            assert decode(src.read(i)) == i
+
+
+def test_header_count_too_small(mp4, monkeypatch):
+    class Short(_BadCapture):
+        def get(self, prop):
+            v = self._c.get(prop)
+            return v - 10 if prop == cv2.CAP_PROP_FRAME_COUNT else v
+
+        def set(self, prop, val):
+            return self._c.set(prop, val)
+
+    monkeypatch.setattr(video.cv2, "VideoCapture", Short)
+    with FrameSource(mp4) as src:
+        assert src.seek_reliable and src.count_verified == "decoded"
+        assert src.frame_count == 60
+
+
+def test_seek_verdict_matches_raw_opencv(mp4):
+    cap = cv2.VideoCapture(mp4)
+    raw_ok = True
+    for i in (50, 20, 37, 13):
+        cap.set(cv2.CAP_PROP_POS_FRAMES, i)
+        raw_ok &= decode(cap.read()[1]) == i
+    cap.release()
+    with FrameSource(mp4) as src:
+        assert src.seek_reliable == raw_ok
+
+
+def _write_seq(folder, names, offset=0, size=(W, H)):
+    os.makedirs(folder, exist_ok=True)
+    for k, n in enumerate(names):
+        cv2.imwrite(os.path.join(folder, n), encode(k + offset, *size))
+
+
+def test_image_sequences(tmp_path):
+    d = tmp_path / "seq"
+    _write_seq(d, [f"img_{i:04d}.png" for i in range(12)])
+    for p in (str(d), str(d / "img_*.png"), str(d / "img_%04d.png")):
+        with FrameSource(p) as src:
+            assert not src.is_video and src.frame_count == 12 and src.fps == 30.0
+            assert src.size == (W, H)
+            assert [decode(f) for f in src] == list(range(12))
+            assert decode(src.read(7)) == 7 and decode(src.read(-1)) == 11
+    assert FrameSource(str(d), fps=None).fps is None
+    assert FrameSource(str(d), fps=24).fps == 24.0
+    # natural order without zero padding
+    n = tmp_path / "nat"
+    _write_seq(n, [f"f{i}.jpg" for i in range(12)])
+    with FrameSource(str(n)) as src:
+        assert [decode(f) for f in src] == list(range(12))
+    with FrameSource(str(n / "f%d.jpg")) as src:
+        assert src.frame_count == 12 and decode(src.read(10)) == 10
+    # a single image
+    assert FrameSource(str(n / "f3.jpg")).frame_count == 1
+
+
+def test_image_sequence_errors(tmp_path):
+    d = tmp_path / "gap"
+    _write_seq(d, ["a_001.png", "a_002.png", "a_004.png"])
+    with pytest.raises(FootageError, match=r"a_003\.png.*missing"):
+        FrameSource(str(d / "a_%03d.png"))
+    with pytest.raises(FootageError, match="no file matches"):
+        FrameSource(str(d / "b_%03d.png"))
+    with pytest.raises(FootageError, match="matches no file"):
+        FrameSource(str(d / "zz*.png"))
+    e = tmp_path / "empty"
+    e.mkdir()
+    with pytest.raises(FootageError, match="no image files"):
+        FrameSource(str(e))
+    m = tmp_path / "mixed"
+    _write_seq(m, ["m0.png"])
+    cv2.imwrite(str(m / "m1.png"), np.zeros((10, 10, 3), np.uint8))
+    src = FrameSource(str(m))
+    with pytest.raises(FootageError, match=r"m1\.png.*frame 1.*10x10"):
+        src.read(1)
+    (m / "m2.png").write_text("not a png")
+    src = FrameSource(str(m))
+    with pytest.raises(FootageError, match=r"m2\.png.*cannot be read"):
+        src.read(2)
+
+
+def _cam(name, size):
+    return SimpleNamespace(name=name, size=size)
+
+
+def test_open_footage_ok(tmp_path, mp4):
+    b = write_mp4(tmp_path / "b.mp4", 60)
+    d = tmp_path / "seq"
+    _write_seq(d, [f"i{k}.png" for k in range(60)])
+    cams = [_cam("left", (W, H)), _cam("right", None)]
+    srcs = open_footage([mp4, b], cams)
+    assert [s.path for s in srcs] == [mp4, b]
+    srcs = open_footage({"right": b, "left": mp4}, cams)
+    assert [s.path for s in srcs] == [mp4, b]
+    for s in srcs:
+        s.close()
+    # image sequence with the video's fps
+    srcs = open_footage([mp4, str(d)], cams, fps=25.0)
+    assert srcs[1].frame_count == 60
+
+
+def test_open_footage_errors(tmp_path, mp4):
+    cams = [_cam("left", (W, H)), _cam("right", (W, H))]
+    bad = tmp_path / "garbage.mp4"
+    bad.write_bytes(b"\x00" * 1000)
+    short = write_mp4(tmp_path / "short.mp4", 40)
+    slow = write_mp4(tmp_path / "slow.mp4", 60, fps=24.0)
+    big = write_mp4(tmp_path / "big.mp4", 60, size=(128, 64))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    missing = str(tmp_path / "nope.mp4")
+    cases = [
+        ([mp4, missing], "nope.mp4", "does not exist"),
+        ([mp4, str(bad)], "garbage.mp4", "cannot be opened"),
+        ([mp4, str(empty)], "empty", "no image files"),
+        ([mp4, short], "short.mp4", "40 frames"),
+        ([mp4, slow], "slow.mp4", "24 fps"),
+        ([mp4, big], "big.mp4", "128x64"),
+    ]
+    for paths, fname, what in cases:
+        with pytest.raises(FootageError) as ei:
+            open_footage(paths, cams)
+        msg = str(ei.value)
+        assert "'right'" in msg and fname in msg and what in msg, msg
+    with pytest.raises(FootageError, match="'right'"):
+        open_footage({"left": mp4}, cams)
+    with pytest.raises(FootageError, match="'centre'"):
+        open_footage({"left": mp4, "right": mp4, "centre": mp4}, cams)
+    with pytest.raises(FootageError, match="1 footage file"):
+        open_footage([mp4], cams)
+
+
+def test_parse_frame_range():
+    assert parse_frame_range("2:5", 10) == range(2, 5)
+    assert parse_frame_range(":5", 10) == range(0, 5)
+    assert parse_frame_range("3:", 10) == range(3, 10)
+    assert parse_frame_range(":-2", 10) == range(0, 8)
+    assert parse_frame_range("-3:", 10) == range(7, 10)
+    assert parse_frame_range("", 10) == range(10)
+    assert parse_frame_range(None, 10) == range(10)
+    assert parse_frame_range(":", 10) == range(10)
+    assert parse_frame_range("4", 10) == range(4, 5)
+    for bad, msg in [("a:3", "not an integer"), ("5:2", "empty"), ("0:11", "end 11"),
+                     ("1:2:3", "one colon"), ("12:", "start 12"), ("10", "outside"),
+                     ("3:3", "empty")]:
+        with pytest.raises(MocapInputError, match=msg):
+            parse_frame_range(bad, 10)
