@@ -1,0 +1,164 @@
+"""Extremal contours (rims) of truncated elliptical cones, their motion, their visibility.
+
+method.md §3-4.  For a cone with frame (R, o), sizes (a, b, k, h) and a camera centre
+C, let ``c = R^T (C - o)`` (camera centre in the cone frame).  A generator line at
+angle theta is a rim when the viewing ray is tangent to the surface:
+
+    g(theta, c) = F cos theta + G sin theta + H = 0,
+    F = -b c1,  G = -a c2,  H = a b (1 + k c3).
+
+With r = hypot(F, G) and phi = atan2(G, F) the roots are theta = phi +- arccos(-H / r):
+two rims when r > |H| (camera outside the cone), none otherwise.  This closed form
+has no tan(theta/2) singularity at theta = pi.
+
+Sliding Jacobian (method.md §4).  Twists are *spatial* (omega; v): the velocity of a
+world point p moving with the cone is omega x p + v.  Then ``dc = -R^T (omega x C + v)``
+and, with ``m = R dg/dc`` (world) and ``g_theta = dg/dtheta``,
+
+    dtheta = [ (C x m)^T  m^T ] (omega; v) / g_theta
+
+so a rim point at fixed height z moves by ``omega x P + v + R X_theta dtheta``
+(rigid term A plus sliding term B).  ``g_theta`` vanishes only for a tangent double
+root (camera on the cone's surface); such rims are dropped.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Rims:
+    """Rim samples of C cones seen from one camera, 2 rims x N samples per cone.
+
+    Attributes
+    ----------
+    P : (C, 2, N, 3) world points
+    valid : (C, 2) bool, the rim exists (camera outside the cone)
+    theta : (C, 2) generator angle of each rim
+    z : (C, N) sample heights in the cone frame
+    dtheta : (C, 2, 6) d theta / d twist (spatial twist of the cone), zero where invalid
+    Xtheta_w : (C, 2, N, 3) world derivative of a sample with respect to theta
+    """
+    P: np.ndarray
+    valid: np.ndarray
+    theta: np.ndarray
+    z: np.ndarray
+    dtheta: np.ndarray
+    Xtheta_w: np.ndarray
+
+
+def sample_heights(h, n, margin=0.06):
+    """(C, n) heights along each cone, avoiding the ends by ``margin`` of h."""
+    f = np.linspace(margin, 1 - margin, n)
+    return np.asarray(h)[:, None] * f[None, :]
+
+
+def compute_rims(R, o, a, b, k, h, C, n=8, min_gtheta=1e-9):
+    """Rims of cones (R (C,3,3), o (C,3), a, b, k, h (C,)) seen from camera centre C (3,).
+
+    Returns :class:`Rims`.
+    """
+    c = np.einsum("cji,cj->ci", R, C[None, :] - o)              # R^T (C - o)
+    F = -b * c[:, 0]
+    G = -a * c[:, 1]
+    H = a * b * (1 + k * c[:, 2])
+    r = np.hypot(F, G)
+    ratio = np.where(r > 0, -H / np.maximum(r, 1e-300), 2.0)
+    valid1 = np.abs(ratio) < 1.0
+    phi = np.arctan2(G, F)
+    dl = np.arccos(np.clip(ratio, -1.0, 1.0))
+    theta = np.stack([phi + dl, phi - dl], axis=1)               # (C, 2)
+    ct, st = np.cos(theta), np.sin(theta)
+    g_t = -F[:, None] * st + G[:, None] * ct                     # (C, 2)
+    valid = valid1[:, None] & (np.abs(g_t) > min_gtheta * (a * b)[:, None])
+    z = sample_heights(h, n)                                     # (C, N)
+    w = 1 + k[:, None] * z                                       # (C, N)
+    Xl = np.stack([
+        a[:, None, None] * w[:, None, :] * ct[:, :, None],
+        b[:, None, None] * w[:, None, :] * st[:, :, None],
+        np.broadcast_to(z[:, None, :], (len(a), 2, n))], axis=-1)          # (C, 2, N, 3)
+    P = o[:, None, None, :] + np.einsum("cij,cknj->ckni", R, Xl)
+    Xt = np.stack([
+        -a[:, None, None] * w[:, None, :] * st[:, :, None],
+        b[:, None, None] * w[:, None, :] * ct[:, :, None],
+        np.zeros((len(a), 2, n))], axis=-1)
+    Xt_w = np.einsum("cij,cknj->ckni", R, Xt)
+    # d g / d c in the cone frame, then in world
+    dgdc = np.stack([-b[:, None] * ct, -a[:, None] * st,
+                     np.broadcast_to((a * b * k)[:, None], ct.shape)], axis=-1)   # (C, 2, 3)
+    m = np.einsum("cij,ckj->cki", R, dgdc)
+    gt_safe = np.where(valid, g_t, 1.0)
+    dtheta = np.concatenate([np.cross(C[None, None, :], m), m], axis=-1) / gt_safe[..., None]
+    dtheta = np.where(valid[..., None], dtheta, 0.0)
+    return Rims(P, valid, theta, z, dtheta, Xt_w)
+
+
+def rim_point_jacobian(rims, twists, sliding=True):
+    """d P / d x for every rim sample.
+
+    twists : (C, 6, D) spatial twist Jacobian of each cone (``Kinematics.segment_twists``).
+    Returns (C, 2, N, 3, D).  With ``sliding=False`` only the rigid term A is kept.
+    """
+    om, v = twists[:, :3, :], twists[:, 3:, :]                  # (C, 3, D)
+    P = rims.P
+    # omega x P + v for every column: cross over the 3-axis
+    rig = np.cross(om[:, None, None, :, :].transpose(0, 1, 2, 4, 3),
+                   P[:, :, :, None, :]).transpose(0, 1, 2, 4, 3) + v[:, None, None, :, :]
+    if not sliding:
+        return rig
+    dth = np.einsum("cks,csd->ckd", rims.dtheta, twists)        # (C, 2, D)
+    return rig + rims.Xtheta_w[..., None] * dth[:, :, None, None, :]
+
+
+def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
+    """Is the open segment from camera centre C to each point P hidden by a cone?
+
+    C (3,), P (M, 3) world points, cones (R (K,3,3), o (K,3), a, b, k, h (K,)), own (M,)
+    index of the cone each point belongs to (that cone is skipped; -1 = none).
+    Exact: ray / quadric intersection with the lateral surface restricted to
+    0 <= z <= h, plus the two elliptical caps.  Returns (M,) bool.
+    """
+    M = len(P)
+    q0 = np.einsum("kji,kj->ki", R, C[None, :] - o)                        # (K, 3)
+    q1 = np.einsum("kji,mkj->mki", R, P[:, None, :] - o[None, :, :])        # (M, K, 3)
+    d = q1 - q0[None]
+    a2, b2 = (a * a)[None], (b * b)[None]
+    w0 = 1 + k[None] * q0[None, :, 2]
+    wd = k[None] * d[..., 2]
+    A = b2 * d[..., 0] ** 2 + a2 * d[..., 1] ** 2 - a2 * b2 * wd ** 2
+    B = 2 * (b2 * q0[None, :, 0] * d[..., 0] + a2 * q0[None, :, 1] * d[..., 1] - a2 * b2 * w0 * wd)
+    Cq = b2 * q0[None, :, 0] ** 2 + a2 * q0[None, :, 1] ** 2 - a2 * b2 * w0 ** 2
+    hit = np.zeros((M, len(a)), dtype=bool)
+    disc = B * B - 4 * A * Cq
+    ok = disc >= 0
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for sgn in (-1.0, 1.0):
+            s = np.where(np.abs(A) > 1e-15, (-B + sgn * sq) / (2 * A), -Cq / np.where(B == 0, np.inf, B))
+            zz = q0[None, :, 2] + s * d[..., 2]
+            ww = w0 + s * wd
+            hit |= ok & (s > eps) & (s < 1 - eps) & (zz >= 0) & (zz <= h[None]) & (ww > 0)
+        # caps at z = 0 and z = h
+        for zc, wc in ((0.0, np.ones_like(k)), (h, 1 + k * h)):
+            s = (np.broadcast_to(zc, k.shape)[None] - q0[None, :, 2]) / d[..., 2]
+            x = q0[None, :, 0] + s * d[..., 0]
+            y = q0[None, :, 1] + s * d[..., 1]
+            inside = (x / (a[None] * wc[None])) ** 2 + (y / (b[None] * wc[None])) ** 2 <= 1
+            hit |= (s > eps) & (s < 1 - eps) & inside
+    if own is not None:
+        own = np.asarray(own)
+        sel = own >= 0
+        hit[np.nonzero(sel)[0], own[sel]] = False
+    return hit.any(axis=1)
+
+
+def cone_surface_points(R, o, a, b, k, h, n_theta=24, n_z=6):
+    """Points on the lateral surfaces (for drawing and brute-force checks): (C, n_z, n_theta, 3)."""
+    th = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)
+    f = np.linspace(0, 1, n_z)
+    z = h[:, None] * f[None]
+    w = 1 + k[:, None] * z
+    X = np.stack([a[:, None, None] * w[..., None] * np.cos(th)[None, None],
+                  b[:, None, None] * w[..., None] * np.sin(th)[None, None],
+                  np.broadcast_to(z[..., None], (len(a), n_z, n_theta))], -1)
+    return o[:, None, None] + np.einsum("cij,cztj->czti", R, X)
