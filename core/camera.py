@@ -1,0 +1,302 @@
+"""OpenCV pinhole camera with Brown-Conrady distortion: projection and its analytic Jacobian.
+
+Conventions (see docs/architecture.md):
+
+* world -> camera: ``X_cam = R @ X_world + t`` (metres); camera axes x right, y down, z forward.
+* pixels (u, v): (0, 0) is the *centre* of the top-left pixel, u to the right, v down.
+* distortion ``dist = (k1, k2, p1, p2, k3)`` in OpenCV's order and model::
+
+      x, y = X/Z, Y/Z;  r2 = x^2 + y^2;  radial = 1 + k1 r2 + k2 r2^2 + k3 r2^3
+      xd = x radial + 2 p1 x y + p2 (r2 + 2 x^2)
+      yd = y radial + p1 (r2 + 2 y^2) + 2 p2 x y
+      u = fx xd + cx;  v = fy yd + cy
+
+  exactly what ``cv2.projectPoints`` computes.  Skew (``K[0, 1]``) must be zero:
+  ``cv2.projectPoints`` ignores it, so a non-zero skew would silently disagree.
+
+All point methods are vectorised over ``(N, 3)`` / ``(N, 2)`` arrays (no Python loops).
+Points behind the camera (Z <= 0) are projected anyway, as OpenCV does; use
+:meth:`Camera.in_front` to mask them.
+"""
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+__all__ = ["Camera", "rodrigues", "rotation_to_rodrigues", "look_at_rotation"]
+
+
+def rodrigues(rvec):
+    """Rodrigues vector (3,) radians -> rotation matrix (3, 3) float64."""
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+    return R
+
+
+def rotation_to_rodrigues(R):
+    """Rotation matrix (3, 3) -> Rodrigues vector (3,) radians."""
+    rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64).reshape(3, 3))
+    return rvec.reshape(3)
+
+
+def look_at_rotation(eye, target, up=(0.0, 0.0, 1.0)):
+    """World -> camera rotation (3, 3) of an OpenCV camera at ``eye`` looking at ``target``.
+
+    Camera z points from ``eye`` to ``target``; camera y (image down) is as close as
+    possible to ``-up`` (so ``up`` appears up in the image).  Raises ValueError when the
+    viewing direction is parallel to ``up`` or ``eye == target``.
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    nz = np.linalg.norm(z)
+    if nz == 0:
+        raise ValueError("look_at: eye and target coincide")
+    z = z / nz
+    x = np.cross(-np.asarray(up, dtype=np.float64), z)
+    nx = np.linalg.norm(x)
+    if nx < 1e-9:
+        raise ValueError("look_at: viewing direction parallel to 'up'")
+    x = x / nx
+    y = np.cross(z, x)
+    return np.stack([x, y, z])
+
+
+@dataclass(eq=False)
+class Camera:
+    """A calibrated camera (OpenCV model).
+
+    Attributes
+    ----------
+    name : str
+    K : (3, 3) float64 intrinsics ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+    dist : (5,) float64 ``k1, k2, p1, p2, k3`` (4 values are padded with k3 = 0).
+    R : (3, 3) float64 world -> camera rotation.
+    t : (3,) float64 world -> camera translation, metres.
+    size : ``(width, height)`` ints, pixels, or ``None`` when the calibration file does
+        not store it (EasyMocap): the footage supplies it via :meth:`with_size`.
+
+    ``Camera`` compares by identity; use :meth:`isclose` to compare values.
+    """
+    name: str
+    K: np.ndarray
+    dist: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
+    t: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    size: tuple = None
+
+    def __post_init__(self):
+        self.name = str(self.name)
+        self.K = np.array(self.K, dtype=np.float64).reshape(3, 3)
+        d = np.array(self.dist if self.dist is not None else np.zeros(5), dtype=np.float64).ravel()
+        if d.size == 4:
+            d = np.concatenate([d, [0.0]])
+        if d.size != 5:
+            raise ValueError(f"camera {self.name!r}: dist must have 4 or 5 values, got {d.size}")
+        self.dist = d
+        self.R = np.array(self.R, dtype=np.float64).reshape(3, 3)
+        self.t = np.array(self.t, dtype=np.float64).reshape(3)
+        if self.size is not None:
+            w, h = self.size
+            self.size = (int(round(float(w))), int(round(float(h))))
+        if abs(self.K[0, 1]) > 1e-12 * max(1.0, abs(self.K[0, 0])):
+            raise ValueError(f"camera {self.name!r}: non-zero skew K[0,1]={self.K[0, 1]} is not supported")
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_rvec(cls, name, K, dist, rvec, t, size=None):
+        """Build from a Rodrigues vector (3,) world -> camera."""
+        return cls(name=name, K=K, dist=dist, R=rodrigues(rvec), t=t, size=size)
+
+    @classmethod
+    def from_intrinsics(cls, name, size, fx, fy=None, cx=None, cy=None, dist=None, R=None, t=None):
+        """Build from focal lengths and principal point in pixels.
+
+        ``cx, cy`` default to the image centre ``((w - 1) / 2, (h - 1) / 2)`` in the
+        pixel-centre convention; ``fy`` defaults to ``fx``.
+        """
+        w, h = size
+        fy = fx if fy is None else fy
+        cx = (w - 1) / 2.0 if cx is None else cx
+        cy = (h - 1) / 2.0 if cy is None else cy
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        return cls(name=name, K=K, dist=np.zeros(5) if dist is None else dist,
+                   R=np.eye(3) if R is None else R, t=np.zeros(3) if t is None else t, size=size)
+
+    @classmethod
+    def look_at(cls, name, eye, target, size, fx, fy=None, cx=None, cy=None, dist=None,
+                up=(0.0, 0.0, 1.0)):
+        """Camera at ``eye`` (3,) metres looking at ``target`` (3,), ``up`` up in the image."""
+        R = look_at_rotation(eye, target, up)
+        t = -R @ np.asarray(eye, dtype=np.float64)
+        return cls.from_intrinsics(name, size, fx, fy, cx, cy, dist, R, t)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def center(self):
+        """Camera centre in world coordinates (3,), metres: ``-R.T @ t``."""
+        return -self.R.T @ self.t
+
+    @property
+    def rvec(self):
+        """Rodrigues vector (3,) of ``R``."""
+        return rotation_to_rodrigues(self.R)
+
+    @property
+    def fx(self):
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self):
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self):
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self):
+        return float(self.K[1, 2])
+
+    @property
+    def has_distortion(self):
+        return bool(np.any(self.dist != 0))
+
+    # ------------------------------------------------------------------ geometry
+    def to_camera(self, X):
+        """World points ``(..., 3)`` -> camera coordinates ``(..., 3)`` (metres)."""
+        X = np.asarray(X, dtype=np.float64)
+        return X @ self.R.T + self.t
+
+    def in_front(self, X, min_depth=1e-9):
+        """Bool ``(N,)``: camera depth Z of each world point ``(N, 3)`` > ``min_depth``."""
+        return self.to_camera(X)[..., 2] > min_depth
+
+    def _distort(self, x, y):
+        k1, k2, p1, p2, k3 = self.dist
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xy = x * y
+        xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
+        return xd, yd, r2, radial
+
+    def project_normalized(self, xn):
+        """Ideal normalised coordinates ``(N, 2)`` (x = X/Z, y = Y/Z) -> distorted pixels ``(N, 2)``."""
+        xn = np.asarray(xn, dtype=np.float64)
+        xd, yd, _, _ = self._distort(xn[..., 0], xn[..., 1])
+        K = self.K
+        return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=-1)
+
+    def project(self, X):
+        """World points ``(N, 3)`` metres -> pixels ``(N, 2)``, identical to ``cv2.projectPoints``."""
+        Xc = self.to_camera(X)
+        z = Xc[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn = Xc[..., :2] / z[..., None]
+        return self.project_normalized(xn)
+
+    def project_jacobian(self, X):
+        """Pixels and their analytic derivative w.r.t. the world point.
+
+        Parameters
+        ----------
+        X : (N, 3) world points, metres.
+
+        Returns
+        -------
+        uv : (N, 2) pixels (same as :meth:`project`).
+        J : (N, 2, 3) ``d(u, v) / d(X_world)`` in pixels per metre, through the full
+            distortion model.
+        """
+        X = np.asarray(X, dtype=np.float64)
+        Xc = self.to_camera(X)
+        iz = 1.0 / Xc[..., 2]
+        x = Xc[..., 0] * iz
+        y = Xc[..., 1] * iz
+        k1, k2, p1, p2, k3 = self.dist
+        xd, yd, r2, radial = self._distort(x, y)
+        K = self.K
+        fx, fy = K[0, 0], K[1, 1]
+        uv = np.stack([fx * xd + K[0, 2], fy * yd + K[1, 2]], axis=-1)
+        # d radial / d r2
+        D = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+        dxd_dx = radial + 2.0 * x * x * D + 2.0 * p1 * y + 6.0 * p2 * x
+        dxd_dy = 2.0 * x * y * D + 2.0 * p1 * x + 2.0 * p2 * y
+        dyd_dx = 2.0 * x * y * D + 2.0 * p1 * x + 2.0 * p2 * y
+        dyd_dy = radial + 2.0 * y * y * D + 6.0 * p1 * y + 2.0 * p2 * x
+        # d(x, y) / d Xc = [[1/Z, 0, -x/Z], [0, 1/Z, -y/Z]]
+        # d(u) / d Xc = fx * (dxd_dx * dx/dXc + dxd_dy * dy/dXc)
+        n = x.shape
+        Jc = np.empty(n + (2, 3))
+        Jc[..., 0, 0] = fx * dxd_dx * iz
+        Jc[..., 0, 1] = fx * dxd_dy * iz
+        Jc[..., 0, 2] = -fx * (dxd_dx * x + dxd_dy * y) * iz
+        Jc[..., 1, 0] = fy * dyd_dx * iz
+        Jc[..., 1, 1] = fy * dyd_dy * iz
+        Jc[..., 1, 2] = -fy * (dyd_dx * x + dyd_dy * y) * iz
+        return uv, Jc @ self.R
+
+    def undistort_points(self, uv, iterations=40):
+        """Distorted pixels ``(N, 2)`` -> ideal pinhole pixels ``(N, 2)`` with the same K.
+
+        ``cv2.undistortPoints(uv, K, dist, P=K)``, but with ``iterations`` fixed-point
+        iterations (OpenCV's default of 5 leaves sub-pixel errors for strong distortion).
+        """
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2)
+        if not self.has_distortion:
+            return uv.reshape(-1, 2).copy()
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(iterations), 1e-12)
+        out = cv2.undistortPointsIter(uv, self.K, self.dist, None, self.K, crit)
+        return out.reshape(-1, 2)
+
+    # ------------------------------------------------------------------ image size
+    def with_size(self, size):
+        """Copy with ``size = (w, h)`` and the **same** K (declares the image size).
+
+        Use when the calibration did not store the size (EasyMocap) or when footage is
+        cropped at its right / bottom edge.  For resized footage use :meth:`resized`.
+        """
+        return replace(self, K=self.K.copy(), dist=self.dist.copy(), R=self.R.copy(),
+                       t=self.t.copy(), size=tuple(size))
+
+    def resized(self, size):
+        """Copy for footage resized (as by ``cv2.resize``) from ``self.size`` to ``size``.
+
+        With per-axis factors ``s = new / old``, pixel centres map as
+        ``u' = (u + 0.5) s - 0.5``: ``fx' = s_x fx``, ``cx' = (cx + 0.5) s_x - 0.5`` (same
+        for y).  Distortion acts on normalised coordinates and is unchanged.
+        """
+        if self.size is None:
+            raise ValueError(f"camera {self.name!r}: cannot resize a camera without an image size")
+        w, h = self.size
+        nw, nh = (int(round(float(v))) for v in size)
+        sx, sy = nw / w, nh / h
+        K = self.K.copy()
+        K[0, 0] *= sx
+        K[1, 1] *= sy
+        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+        return replace(self, K=K, dist=self.dist.copy(), R=self.R.copy(), t=self.t.copy(),
+                       size=(nw, nh))
+
+    def scaled(self, factor):
+        """Copy for footage scaled by ``factor``: size ``round(w * factor), round(h * factor)``.
+
+        K is rescaled with the exact per-axis ratio of the rounded sizes (see :meth:`resized`).
+        """
+        if self.size is None:
+            raise ValueError(f"camera {self.name!r}: cannot scale a camera without an image size")
+        w, h = self.size
+        return self.resized((max(1, int(round(w * factor))), max(1, int(round(h * factor)))))
+
+    # ------------------------------------------------------------------ comparison
+    def isclose(self, other, atol=1e-9, rtol=1e-9):
+        """Same name and size, and K, dist, R, t equal within tolerances."""
+        return (self.name == other.name and self.size == other.size
+                and np.allclose(self.K, other.K, rtol=rtol, atol=atol)
+                and np.allclose(self.dist, other.dist, rtol=rtol, atol=atol)
+                and np.allclose(self.R, other.R, rtol=rtol, atol=atol)
+                and np.allclose(self.t, other.t, rtol=rtol, atol=atol))
+
+    def __repr__(self):
+        return (f"Camera(name={self.name!r}, size={self.size}, fx={self.fx:.3f}, fy={self.fy:.3f}, "
+                f"cx={self.cx:.3f}, cy={self.cy:.3f}, center={np.round(self.center, 4).tolist()})")
