@@ -157,15 +157,15 @@ def _runs(mask):
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
-def repair_flips(angles, limits=None, jump=np.pi / 2, max_run=3, period=TWO_PI):
+def repair_flips(angles, limits=None, jump=np.pi / 2, max_run=3, period=TWO_PI, match_tol=np.pi / 8):
     """Detect and fix isolated angle flips in per-frame angle channels.
 
     angles : (F, k) radians (or (F,)).  Runs 1..``max_run`` frames long that jump away by more
     than ``jump`` from the previous valid frame and jump back again (the frames around the run agree
-    within ``jump``) are spikes: each spiked frame is replaced by the first of these that lies within
-    ``jump`` of the straight line between the frames bracketing the run: the value shifted by a
-    multiple of ``period`` (2 pi wraps), the value shifted by pi (half-turn flips), the opposite value
-    (sign flip of the representation); if none fits, by the linear interpolation.
+    within ``jump``) are spikes.  Each spiked frame is replaced by whichever of these candidates is
+    closest to the straight line between the frames bracketing the run, if within ``match_tol`` of
+    it: the value shifted by a multiple of ``period`` (2 pi wraps), shifted by pi (half-turn flips),
+    the opposite value (sign flip of the representation); if none fits, by the line itself.
     limits : optional (k, 2) [lo, hi] radians: values out of the limits for which a shift by a
     multiple of ``period`` lands inside are shifted; values still out of limits are counted as spikes
     when isolated (same run rule) and repaired the same way.
@@ -224,7 +224,7 @@ def repair_flips(angles, limits=None, jump=np.pi / 2, max_run=3, period=TWO_PI):
                 for r in range(L):
                     x, p = run[r], line[r]
                     cands = [_wrap_near(x, p), _wrap_near(x + np.pi, p), -x, _wrap_near(-x, p)]
-                    good = [c for c in cands if abs(c - p) <= jump]
+                    good = [c for c in cands if abs(c - p) <= match_tol]
                     if lim is not None:
                         good = [c for c in good if lim[k, 0] <= c <= lim[k, 1]]
                     v[i + r] = min(good, key=lambda c: abs(c - p)) if good else p

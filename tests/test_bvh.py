@@ -269,3 +269,18 @@ def test_blender_importer_matches_fk(tmp_path):
         for j, n in enumerate(s2.names):
             err = np.linalg.norm(np.array(heads[n]) - X2[f, j])
             assert err < 5e-4, (f, n, err)
+
+
+def test_write_keeps_file_channel_orders(tmp_path):
+    rng = np.random.default_rng(13)
+    skel, root, L, X, _ = chain_to_bvh(rng, J=4, F=5)
+    orders = ["ZXY", "YZX", "XZY", "ZYX"]
+    skel.channels = [(bvh.POS_CHANNELS if skel.parents[j] < 0 else ()) + tuple(f"{c}rotation" for c in orders[j])
+                     for j in range(4)]
+    p = tmp_path / "k.bvh"
+    bvh.write_bvh(p, skel, root, L, fps=30, order=None)
+    s2, r2, L2, _ = bvh.read_bvh(p)
+    for j, n in enumerate(skel.names):
+        assert s2.channels[s2.names.index(n)] == skel.channels[j]
+    X2, _ = bvh.forward_kinematics(s2, r2, L2)
+    assert np.abs(X2 - by_name(skel, X, s2)).max() < 1e-6
