@@ -1,0 +1,1 @@
+"""bpy-side helpers shared by operators: cameras, footage, armature, F-curves."""
