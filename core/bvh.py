@@ -186,7 +186,8 @@ def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", sca
     "Xposition Yposition Zposition" + rotations, the others rotations only.  Angles are in degrees
     with Euler continuity per joint (each frame takes the equivalent triplet closest to the previous
     frame's, 2 pi shifts and the (a+pi, pi-b, c+pi) branch; see cleanup.matrix_to_euler).
-    scale multiplies positions and offsets (100 writes centimetres).
+    scale multiplies positions and offsets (100 writes centimetres).  precision: decimals of the
+    angles in degrees; lengths get the same resolution in centimetres (6 decimals at scale 100, 8 at 1).
     Returns a summary dict {path, frames, joints, fps, scale, order}.
     """
     Rl = np.asarray(local_rotations, float)
@@ -208,11 +209,15 @@ def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", sca
         else:
             rot = "".join(c[0].upper() for c in skel.channels[j] if c.lower().endswith("rotation"))
             orders[j] = rot if len(rot) == 3 else "XYZ"
-    fmt = f"{{:.{precision}f}}"
+    # angles: ``precision`` decimals of a degree; lengths: the same resolution in centimetres
+    pos_decimals = precision + max(0, int(round(2 - np.log10(scale)))) if scale > 0 else precision
 
-    def num(v):
-        s = fmt.format(v)
-        return "0." + "0" * precision if s.lstrip("-").strip("0.") == "" else s
+    def num(v, dec=precision):
+        s = f"{v:.{dec}f}"
+        return "0." + "0" * dec if s.lstrip("-").strip("0.") == "" else s
+
+    def nump(v):
+        return num(v, pos_decimals)
 
     lines = ["HIERARCHY"]
 
@@ -222,7 +227,7 @@ def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", sca
         off = skel.offsets[j] * scale
         lines.append(f"{ind}{kw} {skel.names[j]}")
         lines.append(ind + "{")
-        lines.append(f"{ind}\tOFFSET " + " ".join(num(v) for v in off))
+        lines.append(f"{ind}\tOFFSET " + " ".join(nump(v) for v in off))
         ch = (POS_CHANNELS if skel.parents[j] < 0 else ()) + tuple(f"{c}rotation" for c in orders[j])
         lines.append(f"{ind}\tCHANNELS {len(ch)} " + " ".join(ch))
         kids = skel.children(j)
@@ -231,7 +236,7 @@ def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", sca
         if j in skel.end_sites:
             lines.append(f"{ind}\tEnd Site")
             lines.append(f"{ind}\t" + "{")
-            lines.append(f"{ind}\t\tOFFSET " + " ".join(num(v) for v in skel.end_sites[j] * scale))
+            lines.append(f"{ind}\t\tOFFSET " + " ".join(nump(v) for v in skel.end_sites[j] * scale))
             lines.append(f"{ind}\t" + "}")
         lines.append(ind + "}")
 
@@ -243,7 +248,9 @@ def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", sca
         cols.append(np.degrees(matrix_to_euler(Rl[:, j], orders[j], continuous=True)))
     M = np.concatenate(cols, axis=1)
     lines += ["MOTION", f"Frames: {F}", f"Frame Time: {1.0 / fps:.8f}"]
-    lines += [" ".join(num(v) for v in row) for row in M]
+    is_pos = np.zeros(M.shape[1], bool)
+    is_pos[:3] = True  # the root comes first (depth-first order): its 3 position columns
+    lines += [" ".join(nump(v) if p else num(v) for v, p in zip(row, is_pos)) for row in M]
     atomic_write_text(path, "\n".join(lines) + "\n")
     return {"path": os.fspath(path), "frames": F, "joints": J, "fps": float(fps), "scale": float(scale),
             "order": order}
