@@ -92,6 +92,12 @@ def _apply(obj, cam, index):
     data.shift_y = p["shift_y"]
     data.clip_start = p["clip_start"]
     data.clip_end = max(p["clip_end"], float(np.linalg.norm(cam.center)) * 10.0)
+    for key in ("lens", "sensor_width", "sensor_height", "shift_x", "shift_y"):
+        got = getattr(data, key)
+        if abs(got - p[key]) > 1e-5 * max(1.0, abs(p[key])):
+            raise MocapInputError(f"sync_rig: camera {cam.name!r}: Blender clamped {key} "
+                                  f"{p[key]:.6g} to {got:.6g} (focal length or principal point "
+                                  "outside what a Blender camera can represent)")
     obj.matrix_world = Matrix(p["matrix_world"].tolist())
     data["mocap_name"] = cam.name
     data["mocap_index"] = int(index)

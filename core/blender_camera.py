@@ -43,7 +43,8 @@ def opencv_to_blender(cam, sensor_size=DEFAULT_SENSOR_MM, clip_start=0.01, clip_
     Parameters
     ----------
     cam : core.camera.Camera with a known ``size``.
-    sensor_size : float, mm -- size given to the fitted sensor side.
+    sensor_size : float, mm -- size given to the fitted sensor side (enlarged when the
+        lens would otherwise fall below Blender's 1 mm minimum).
     clip_start, clip_end : float, metres.
 
     Returns
@@ -64,6 +65,11 @@ def opencv_to_blender(cam, sensor_size=DEFAULT_SENSOR_MM, clip_start=0.01, clip_
     else:
         ax, ay = fy / fx, 1.0
     ycor = ay / ax  # == fx / fy
+    if max(ax, ay) > 200.0:
+        raise ValueError(f"camera {cam.name!r}: fx / fy = {fx / fy:.4g}: Blender's pixel aspect is limited to 200")
+    vf = float(w) if ax * w >= ay * h else ycor * h
+    # Blender's lens cannot go below 1 mm: enlarge the sensor for extreme wide angles
+    sensor_size = max(float(sensor_size), vf / fx)
     if ax * w >= ay * h:
         fit = "HORIZONTAL"
         viewfac = float(w)

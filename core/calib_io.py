@@ -109,13 +109,17 @@ def _apply_units(cams, units, path):
 def _apply_image_size(cams, image_size, path):
     if image_size is None:
         return cams
+    per_camera = not isinstance(image_size, dict) and not (
+        len(image_size) == 2 and np.isscalar(image_size[0]))
+    if per_camera and len(image_size) != len(cams):
+        raise CalibrationError(f"{path}: image_size lists {len(image_size)} sizes for {len(cams)} cameras")
     for i, c in enumerate(cams):
         if isinstance(image_size, dict):
             s = image_size.get(c.name)
-        elif len(image_size) == 2 and np.isscalar(image_size[0]):
-            s = image_size
-        else:
+        elif per_camera:
             s = image_size[i]
+        else:
+            s = image_size
         if s is not None and c.size is None:
             cams[i] = c.with_size(s)
     return cams

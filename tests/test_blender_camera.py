@@ -187,3 +187,18 @@ def test_read_rig_round_trip_resync_and_edits(scene, tmp_path):
         assert loaded["mocap_name"] == "land" and list(loaded["mocap_size"]) == [640, 360]
     finally:
         bpy.data.cameras.remove(loaded)
+
+
+def test_wide_angle_and_what_blender_cannot_represent(scene):
+    from markerless_mocap.blender.cameras import sync_rig
+    from markerless_mocap.core.errors import MocapInputError
+    # extreme wide angle (lens would be 0.56 mm < Blender's 1 mm): the sensor is enlarged
+    wide = Camera.look_at("wide", (3.0, 0.5, 1.2), (0, 0, 1), (640, 360), 10.0, 12.0, 300.0, 170.0)
+    obj = sync_rig(scene, [wide])[0]
+    assert obj.data.lens == pytest.approx(1.0) and obj.data.sensor_width > 36.0
+    uv_b, _ = _blender_pixels(scene, obj, _points(), wide.size)
+    assert np.abs(uv_b - wide.project(_points())).max() < 1e-3
+    with pytest.raises(ValueError, match="pixel aspect"):
+        opencv_to_blender(Camera.from_intrinsics("px", (640, 360), 500.0, fy=2.0))
+    with pytest.raises(MocapInputError, match="no image size"):
+        sync_rig(scene, [Camera("nosize", np.diag([500.0, 500.0, 1.0]))])

@@ -112,6 +112,12 @@ def test_easymocap_pair_from_either_file_and_explicit_extra(tmp_path):
     c = load_calibration(tmp_path / "cams_K.yml", extra=tmp_path / "poses.yml",
                          image_size={"02": (1088, 1920)})
     assert c[0].size is None and c[1].size == (1088, 1920)
+    c = load_calibration(tmp_path / "cams_K.yml", extra=tmp_path / "poses.yml",
+                         image_size=[(640, 480), (480, 640)])
+    assert [x.size for x in c] == [(640, 480), (480, 640)]
+    with pytest.raises(CalibrationError, match="3 sizes for 2 cameras"):
+        load_calibration(tmp_path / "cams_K.yml", extra=tmp_path / "poses.yml",
+                         image_size=[(640, 480)] * 3)
     # Rodrigues R_ only (no Rot_) gives the same rotation
     txt = (tmp_path / "poses.yml").read_text()
     import re

@@ -51,7 +51,7 @@ def test_jacobian_matches_central_differences():
     scale = np.abs(J).max()
     assert np.abs(J - Jfd).max() < 1e-6 * scale
     # and a non-trivial Jacobian: distortion changes it
-    _, J0 = cam.with_size(cam.size).__class__("n", cam.K, None, cam.R, cam.t, cam.size).project_jacobian(X)
+    _, J0 = Camera("n", cam.K, None, cam.R, cam.t, cam.size).project_jacobian(X)
     assert np.abs(J - J0).max() > 1.0
 
 
@@ -66,6 +66,15 @@ def test_undistort_points_inverts_distortion():
     uvm = mild.project(X)
     ref = cv2.undistortPoints(uvm.reshape(-1, 1, 2), mild.K, mild.dist, P=mild.K).reshape(-1, 2)
     np.testing.assert_allclose(mild.undistort_points(uvm), ref, atol=1e-3)
+
+
+def test_single_point_and_batch_shapes():
+    cam = _cam()
+    X = _points(cam, n=6).reshape(2, 3, 3)
+    uv, J = cam.project_jacobian(X)
+    assert uv.shape == (2, 3, 2) and J.shape == (2, 3, 2, 3)
+    np.testing.assert_allclose(uv.reshape(-1, 2), cam.project(X.reshape(-1, 3)), atol=1e-12)
+    assert cam.project(X[0, 0]).shape == (2,)
 
 
 def test_center_in_front_and_to_camera():
