@@ -1,0 +1,684 @@
+"""Image features for the tracker (method.md §5, §6): silhouettes, colour edges,
+chamfer maps, bilinear reads, model-based oriented edges.
+
+Conventions: images are uint8 ``(H, W, 3)`` **BGR**; pixel coordinates ``(u, v)``
+with u = column, v = row, ``(0, 0)`` = centre of the top-left pixel; angles in
+radians measured in the image from the +u axis towards +v (so, v pointing
+down, a positive angle turns clockwise on screen); orientations of lines live in
+``[0, pi)``.  Gradient magnitudes are in grey levels per pixel.
+
+Background model (``BackgroundModel``)
+--------------------------------------
+Written in numpy: for every pixel a mixture of K (default 2, at most the number
+of plate frames) isotropic Gaussians in BGR is fitted by a few EM iterations
+over the empty-plate frames, with the standard deviation floored at
+``sigma_floor`` grey levels (sensor noise + compression: a handful of plate
+frames underestimates the variance).  ``foreground_probability`` is a proper
+posterior:
+
+    P(fg | I) = pi_fg U / (pi_fg U + (1 - pi_fg) p_bg(I)),   U = 1 / 256^3
+
+(foreground colour uniform over the colour cube) with a **shadow-aware**
+background density: each component k explains I either as itself,
+N(I; mu_k, s_k^2), or (prior ``shadow_prior``) as a shadowed / lit version of
+itself a * mu_k with the brightness a uniform in ``shadow_range`` = [0.4, 1.15]:
+integrating a out (Laplace, exact for a inside the range) gives a 2-D Gaussian
+on the chroma distortion |I - a* mu_k| (a* = I.mu_k / |mu_k|^2 clipped to the
+range) times 1 / (|mu_k| (a_hi - a_lo)).  So a darker pixel of the same chroma
+is background (shadow), a pixel of another chroma is foreground.  Limitation:
+an actor wearing a darker shade of the background colour is taken for shadow.
+
+Silhouette (``silhouette``)
+---------------------------
+Threshold P > 0.5, drop specks; then (``refine=True``) cv2.grabCut initialised
+with a mask built from P: sure fg = P > 0.95 eroded by 1 px, probable fg =
+P > 0.5, probable bg = P <= 0.5, sure bg = P < 0.05 and more than ``band``
+pixels from the thresholded foreground.  GrabCut runs only inside the bounding
+box of the foreground plus ``margin`` px, at half resolution when that box has
+more than ``half_res_above`` pixels (the result is upsampled and the full-
+resolution sure labels re-imposed).  One grabCut iteration by default (more
+barely changed the result on synthetic tests and cost 3-4 ms each).  GrabCut fits its own colour GMMs for
+actor / background and decides the probable pixels with a contrast-sensitive
+smoothness term.  Finally morphological clean-up: opening 3x3, keep connected
+components of at least ``min_area`` pixels (default 0.05 % of the image, at
+least 20 px), fill holes smaller than ``min_area``.
+
+Colour edges (``color_edges``)
+------------------------------
+Di Zenzo / multi-channel Canny: derivative-of-Gaussian filters (sigma, px; a
+sigma = 0 falls back to plain Sobel) on each channel, structure tensor G = sum_c [[Ix Ix, Ix Iy], [Ix Iy, Iy Iy]]
+smoothed by a Gaussian of ``rho`` (default 0.5 px), edge strength
+sqrt(lambda_max), gradient direction from the major eigenvector (an axis, so
+opposite gradients in two channels add instead of cancelling), edge orientation
+= gradient direction + pi/2 in [0, pi); non-maximum suppression along the
+gradient (4 sectors), hysteresis by connected components (8-connected weak
+pixels kept if they contain a strong one).  Thresholds are absolute by default
+(low 4, high 10 grey levels / px: a 25-level step in one channel after sigma=1
+smoothing peaks at 10) or, with ``relative=True``, fractions of a robust maximum
+(the 99.5th percentile of the NMS maxima; e.g. low=0.15, high=0.4).
+
+Chamfer map (``chamfer_map``): min(DT(edges), max_dist) + min(DT(silhouette
+boundary), max_dist), exact Euclidean (cv2.DIST_MASK_PRECISE).  Edges are points
+(pixel centres); the silhouette boundary is the staircase between fg and bg
+pixels, so its distance is the pixel-centre distance to the nearest pixel of the
+other label minus 0.5.
+"""
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .errors import MocapInputError
+
+_LOG_U = -3.0 * np.log(256.0)  # uniform foreground colour density
+
+
+def _as_bgr(img, what="image"):
+    img = np.asarray(img)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise MocapInputError(f"{what}: expected a (H, W, 3) BGR image, got shape {img.shape}")
+    return img
+
+
+# --------------------------------------------------------------------------- background
+class BackgroundModel:
+    """Per-pixel Gaussian mixture of the empty plate, shadow-aware (module docstring).
+
+    Parameters: n_components K (2-3), sigma_floor (grey levels), shadow_range
+    (brightness factors accepted as shadow / light change), shadow_prior, fg_prior
+    (pi_fg), n_iter (EM iterations).
+    After ``fit``: ``means`` (K, H, W, 3) float32, ``sigmas`` (K, H, W) float32,
+    ``weights`` (K, H, W) float32.
+    """
+
+    def __init__(self, n_components=2, sigma_floor=4.0, shadow_range=(0.4, 1.15),
+                 shadow_prior=0.5, fg_prior=0.5, n_iter=8):
+        self.n_components = int(n_components)
+        self.sigma_floor = float(sigma_floor)
+        self.shadow_range = (float(shadow_range[0]), float(shadow_range[1]))
+        self.shadow_prior = float(shadow_prior)
+        self.fg_prior = float(fg_prior)
+        self.n_iter = int(n_iter)
+        self.means = self.sigmas = self.weights = None
+        self._cache = None
+
+    @property
+    def size(self):
+        return None if self.means is None else (self.means.shape[2], self.means.shape[1])
+
+    def fit(self, frames):
+        """Learn the model from empty-plate frames: iterable of uint8 (H, W, 3) BGR."""
+        frames = [_as_bgr(f, "background plate") for f in frames]
+        if not frames:
+            raise MocapInputError("background plate: no frames given")
+        h, w = frames[0].shape[:2]
+        for i, f in enumerate(frames):
+            if f.shape[:2] != (h, w):
+                raise MocapInputError(f"background plate frame {i} is {f.shape[1]}x{f.shape[0]},"
+                                      f" frame 0 is {w}x{h}")
+        T = len(frames)
+        K = max(1, min(self.n_components, T))
+        X = np.stack([f.reshape(-1, 3) for f in frames], axis=1).astype(np.float32)  # (P,T,3)
+        P = X.shape[0]
+        means = np.empty((K, P, 3), np.float32)
+        var = np.empty((K, P), np.float32)
+        wts = np.empty((K, P), np.float32)
+        floor2 = self.sigma_floor ** 2
+        chunk = 65536
+        for a in range(0, P, chunk):
+            m, v, wt = self._em(X[a:a + chunk], K, floor2)
+            means[:, a:a + chunk], var[:, a:a + chunk], wts[:, a:a + chunk] = m, v, wt
+        self.means = means.reshape(K, h, w, 3)
+        self.sigmas = np.sqrt(var).reshape(K, h, w)
+        self.weights = wts.reshape(K, h, w)
+        self._cache = None
+        return self
+
+    def _em(self, X, K, floor2):
+        """EM for an isotropic K-Gaussian mixture per pixel. X (P, T, 3)."""
+        P, T, _ = X.shape
+        med = np.median(X, axis=1)                                   # (P,3)
+        mu = [med]
+        dmin = ((X - med[:, None]) ** 2).sum(-1)                     # (P,T)
+        for _ in range(1, K):                                        # farthest-point init
+            j = np.argmax(dmin, axis=1)
+            c = X[np.arange(P), j]
+            mu.append(c)
+            dmin = np.minimum(dmin, ((X - c[:, None]) ** 2).sum(-1))
+        mu = np.stack(mu)                                            # (K,P,3)
+        var = np.full((K, P), floor2, np.float32)
+        wt = np.full((K, P), 1.0 / K, np.float32)
+        if K == 1:
+            d2 = ((X - mu[0][:, None]) ** 2).sum(-1)
+            var[0] = np.maximum(d2.mean(1) / 3.0, floor2)
+            return mu, var, wt
+        for _ in range(self.n_iter):
+            d2 = ((X[None] - mu[:, :, None]) ** 2).sum(-1)           # (K,P,T)
+            logr = (np.log(wt)[..., None] - 1.5 * np.log(var)[..., None]
+                    - d2 / (2.0 * var[..., None]))
+            logr -= logr.max(0, keepdims=True)
+            r = np.exp(logr)
+            r /= r.sum(0, keepdims=True)
+            nk = r.sum(2) + 1e-6                                     # (K,P)
+            wt = (nk / T).astype(np.float32)
+            mu = (np.einsum("kpt,ptc->kpc", r, X) / nk[..., None]).astype(np.float32)
+            d2 = ((X[None] - mu[:, :, None]) ** 2).sum(-1)
+            var = np.maximum((r * d2).sum(2) / (3.0 * nk), floor2).astype(np.float32)
+            wt = np.maximum(wt, 1e-3)
+            wt /= wt.sum(0, keepdims=True)
+        return mu, var, wt
+
+    def foreground_probability(self, img):
+        """P(actor | colour) per pixel: float32 (H, W) in [0, 1] (module docstring)."""
+        if self.means is None:
+            raise MocapInputError("background model used before fit()")
+        img = _as_bgr(img)
+        K, h, w, _ = self.means.shape
+        if img.shape[:2] != (h, w):
+            raise MocapInputError(f"image is {img.shape[1]}x{img.shape[0]}, the background "
+                                  f"model is {w}x{h}")
+        if self._cache is None:
+            self._prepare()
+        f = img.astype(np.float32)
+        I0, I1, I2 = cv2.split(f)
+        II = I0 * I0 + I1 * I1 + I2 * I2
+        pbg = np.zeros((h, w), np.float32)
+        lo, hi = self.shadow_range
+        for m0, m1, m2, mm, inv_mm, inv2v, c_dir, c_sh in self._cache:
+            dot = I0 * m0
+            dot += I1 * m1
+            dot += I2 * m2
+            d2 = II - 2.0 * dot + mm                   # |I - mu|^2
+            a = dot * inv_mm
+            np.clip(a, lo, hi, out=a)
+            c2 = II - a * (2.0 * dot - a * mm)          # |I - a mu|^2
+            np.maximum(d2, 0.0, out=d2)
+            np.maximum(c2, 0.0, out=c2)
+            d2 *= inv2v
+            c2 *= inv2v
+            pbg += c_dir * cv2.exp(-d2)
+            pbg += c_sh * cv2.exp(-c2)
+        u = np.float32(self.fg_prior * np.exp(_LOG_U))
+        pbg *= np.float32(1.0 - self.fg_prior)
+        pbg += u
+        return (u / pbg).astype(np.float32)
+
+    def _prepare(self):
+        """Per-component constants (float32 (H, W) planes) for foreground_probability."""
+        lo, hi = self.shadow_range
+        ps = self.shadow_prior
+        cache = []
+        for k in range(self.means.shape[0]):
+            m0, m1, m2 = [np.ascontiguousarray(self.means[k, ..., c]) for c in range(3)]
+            mm = m0 * m0 + m1 * m1 + m2 * m2
+            var = self.sigmas[k].astype(np.float64) ** 2
+            wk = self.weights[k].astype(np.float64)
+            norm2 = 1.0 / (2.0 * np.pi * var)
+            c_dir = wk * (1.0 - ps) * norm2 * np.sqrt(norm2)
+            c_sh = wk * ps * norm2 / (np.maximum(np.sqrt(mm), 8.0) * (hi - lo))
+            f32 = lambda x: np.ascontiguousarray(x, np.float32)
+            cache.append((m0, m1, m2, f32(mm), f32(1.0 / (mm + 1.0)), f32(0.5 / var),
+                          f32(c_dir), f32(c_sh)))
+        self._cache = cache
+
+
+# --------------------------------------------------------------------------- silhouette
+def _remove_small(mask, min_area, fill_holes=True):
+    """Keep 8-connected components of ``mask`` >= min_area px; fill holes < min_area."""
+    m = mask.astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n > 1:
+        keep = stats[:, cv2.CC_STAT_AREA] >= min_area
+        keep[0] = False
+        out = keep[lab]
+    else:
+        out = np.zeros(mask.shape, bool)
+    if fill_holes and out.any():
+        inv = (~out).astype(np.uint8)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+        if n > 1:
+            H, W = mask.shape
+            x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+            bw, bh = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
+            touches = (x == 0) | (y == 0) | (x + bw == W) | (y + bh == H)
+            hole = (stats[:, cv2.CC_STAT_AREA] < min_area) & ~touches
+            hole[0] = False
+            if hole.any():
+                out |= hole[lab]
+    return out
+
+
+_K3 = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
+
+
+def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
+               half_res_above=60000, iterations=1, prob=None):
+    """Actor silhouette: bool (H, W).
+
+    img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (or None if ``prob`` is
+    given: a precomputed float (H, W) foreground probability).  See the module
+    docstring for the method; ``refine=False`` skips grabCut.
+    """
+    img = _as_bgr(img)
+    p = bg.foreground_probability(img) if prob is None else np.asarray(prob, np.float32)
+    H, W = p.shape
+    if min_area is None:
+        min_area = max(20, int(0.0005 * H * W))
+    fg = p > threshold
+    fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
+    fg = _remove_small(fg, min_area, fill_holes=False)
+    if not fg.any() or not refine:
+        return _remove_small(fg, min_area) if fg.any() else fg
+    ys, xs = np.nonzero(fg)
+    x0, x1 = max(0, xs.min() - margin), min(W, xs.max() + 1 + margin)
+    y0, y1 = max(0, ys.min() - margin), min(H, ys.max() + 1 + margin)
+    pc = p[y0:y1, x0:x1]
+    fgc = fg[y0:y1, x0:x1].astype(np.uint8)
+    near = cv2.dilate(fgc, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                     (2 * band + 1, 2 * band + 1)))
+    mask = np.where(pc > threshold, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
+    sure_bg = (pc < 0.05) & (near == 0)
+    sure_fg = cv2.erode(((pc > 0.95) & (fgc > 0)).astype(np.uint8), _K3) > 0
+    mask[sure_bg] = cv2.GC_BGD
+    mask[sure_fg] = cv2.GC_FGD
+    crop = np.ascontiguousarray(img[y0:y1, x0:x1])
+    area = (y1 - y0) * (x1 - x0)
+    scale = 0.5 if area > half_res_above else 1.0
+    if scale != 1.0:
+        sw, sh = max(2, int(round((x1 - x0) * scale))), max(2, int(round((y1 - y0) * scale)))
+        crop_s = cv2.resize(crop, (sw, sh), interpolation=cv2.INTER_AREA)
+        mask_s = cv2.resize(mask, (sw, sh), interpolation=cv2.INTER_NEAREST)
+    else:
+        crop_s, mask_s = crop, mask.copy()
+    is_fg = (mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)
+    if is_fg.all() or not is_fg.any():
+        res = fgc > 0
+    else:
+        bgm = np.zeros((1, 65), np.float64)
+        fgm = np.zeros((1, 65), np.float64)
+        cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
+        res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
+        if scale != 1.0:
+            res = cv2.resize(res_s, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR) > 127
+        else:
+            res = res_s > 0
+        res |= sure_fg
+        res &= ~sure_bg
+    # clean-up inside the box (everything outside is background); pad by 1 px so
+    # that holes are told from the outside correctly
+    res = np.pad(res, 1)
+    res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
+    out = np.zeros((H, W), bool)
+    out[y0:y1, x0:x1] = _remove_small(res, min_area)[1:-1, 1:-1]
+    return out
+
+
+# --------------------------------------------------------------------------- colour edges
+def _structure_tensor(img, sigma, rho):
+    """Derivative-of-Gaussian filters (sigma) per channel, channel-summed
+    tensor smoothed by rho.  Returns Jxx, Jxy, Jyy float32 (H, W), x = u, y = v."""
+    f = img.astype(np.float32)
+    if sigma > 0:
+        g, dg = _gauss_kernels(sigma)
+        gx = cv2.sepFilter2D(f, cv2.CV_32F, dg, g, borderType=cv2.BORDER_REFLECT)
+        gy = cv2.sepFilter2D(f, cv2.CV_32F, g, dg, borderType=cv2.BORDER_REFLECT)
+    else:
+        gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    gxs = cv2.split(gx) if gx.ndim == 3 else [gx]
+    gys = cv2.split(gy) if gy.ndim == 3 else [gy]
+    Jxx = sum(a * a for a in gxs)
+    Jxy = sum(a * b for a, b in zip(gxs, gys))
+    Jyy = sum(b * b for b in gys)
+    if rho > 0:
+        g, _ = _gauss_kernels(rho)
+        Jxx, Jxy, Jyy = [cv2.sepFilter2D(a, cv2.CV_32F, g, g, borderType=cv2.BORDER_REFLECT)
+                         for a in (Jxx, Jxy, Jyy)]
+    return Jxx, Jxy, Jyy
+
+
+_KERNELS = {}
+
+
+def _gauss_kernels(sigma):
+    """Sampled 1-D Gaussian (sum 1) and its derivative (sum x * dg = -1 => the
+    correlation with a unit ramp gives +1), radius ceil(3 sigma)."""
+    key = round(float(sigma), 6)
+    if key not in _KERNELS:
+        r = max(1, int(np.ceil(3.0 * sigma)))
+        x = np.arange(-r, r + 1, dtype=np.float64)
+        g = np.exp(-0.5 * (x / sigma) ** 2)
+        g /= g.sum()
+        dg = x * g
+        dg /= (dg * x).sum()     # correlation with x gives 1 (a derivative)
+        _KERNELS[key] = (g.astype(np.float32).reshape(-1, 1),
+                         dg.astype(np.float32).reshape(-1, 1))
+    return _KERNELS[key]
+
+
+def _tensor_strength_angle(Jxx, Jxy, Jyy):
+    """sqrt(lambda_max) and the gradient-axis angle theta_g in (-pi/2, pi/2]."""
+    half_tr = 0.5 * (Jxx + Jyy)
+    d = 0.5 * (Jxx - Jyy)
+    lam = half_tr + np.sqrt(d * d + Jxy * Jxy)
+    s = np.sqrt(np.maximum(lam, 0.0))
+    theta_g = 0.5 * np.arctan2(2.0 * Jxy, Jxx - Jyy)
+    return s, theta_g
+
+
+def _hysteresis(weak, strong):
+    n, lab = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros(weak.shape, bool)
+    good = np.zeros(n, bool)
+    good[lab[strong]] = True
+    good[0] = False
+    return good[lab]
+
+
+def _nms4(s, theta_g, cand):
+    """Non-maximum suppression of s along the gradient axis theta_g (4 sectors),
+    evaluated on candidate pixels ``cand`` (bool).  Returns bool (H, W)."""
+    H, W = s.shape
+    sp = np.pad(s, 1, mode="constant")
+    Wp = W + 2
+    flat = sp.ravel()
+    idx = np.flatnonzero(cand)
+    r, c = np.divmod(idx, W)
+    pidx = (r + 1) * Wp + (c + 1)
+    sec = np.rint(theta_g.ravel()[idx] / (np.pi / 4)).astype(np.int64) % 4
+    # sector 0: gradient along u; 1: along (1,1); 2: along v; 3: along (-1,1)
+    off = np.array([1, Wp + 1, Wp, Wp - 1])[sec]
+    v = flat[pidx]
+    keep = (v >= flat[pidx + off]) & (v > flat[pidx - off])
+    out = np.zeros(H * W, bool)
+    out[idx[keep]] = True
+    return out.reshape(H, W)
+
+
+def color_edges(img, sigma=1.0, low=4.0, high=10.0, mask=None, rho=0.5, relative=False):
+    """Colour Canny edges from the multi-channel structure tensor (module docstring).
+
+    img: uint8 (H, W, 3) BGR (a (H, W) grey image also works); sigma: smoothing,
+    px; low, high: hysteresis thresholds on sqrt(lambda_max) in grey levels / px,
+    or fractions of the 99.5th percentile of the NMS maxima if ``relative``; mask: optional bool
+    (H, W), edges only inside.  Returns (edges bool (H, W), orientation float32
+    (H, W) in [0, pi): angle of the edge tangent from +u towards +v).
+    """
+    img = np.asarray(img)
+    Jxx, Jxy, Jyy = _structure_tensor(img, sigma, rho)
+    s, theta_g = _tensor_strength_angle(Jxx, Jxy, Jyy)
+    orientation = theta_g + np.float32(np.pi / 2)          # in (0, pi]
+    orientation[orientation >= np.pi] -= np.float32(np.pi)
+    np.clip(orientation, 0.0, np.nextafter(np.float32(np.pi), np.float32(0)), out=orientation)
+    if relative:
+        cand = s > 1e-3
+        if mask is not None:
+            cand &= mask
+        nms = _nms4(s, theta_g, cand)
+        vals = s[nms]
+        if vals.size == 0:
+            return np.zeros(s.shape, bool), orientation.astype(np.float32)
+        ref = float(np.percentile(vals, 99.5))
+        lo_t, hi_t = low * ref, high * ref
+    else:
+        lo_t, hi_t = float(low), float(high)
+        cand = s >= lo_t
+        if mask is not None:
+            cand &= mask
+        nms = _nms4(s, theta_g, cand)
+    weak = nms & (s >= lo_t)
+    strong = weak & (s >= hi_t)
+    return _hysteresis(weak, strong), orientation.astype(np.float32)
+
+
+# --------------------------------------------------------------------------- chamfer
+def _dt_to_zero(nonzero_mask, max_dist):
+    """Distance from each pixel to the nearest False pixel of ``nonzero_mask``
+    (exact L2), truncated at max_dist; max_dist everywhere if there is none."""
+    if nonzero_mask.all():
+        return np.full(nonzero_mask.shape, max_dist, np.float32)
+    d = cv2.distanceTransform(nonzero_mask.astype(np.uint8), cv2.DIST_L2,
+                              cv2.DIST_MASK_PRECISE)
+    return np.minimum(d, np.float32(max_dist), out=d)
+
+
+def silhouette_boundary_distance(sil, max_dist=50.0):
+    """Distance (px) from each pixel centre to the boundary of the silhouette
+    (the staircase between fg and bg pixels), truncated at max_dist: float32 (H, W)."""
+    sil = np.asarray(sil, bool)
+    H, W = sil.shape
+    out = np.full((H, W), max_dist, np.float32)
+    if sil.all() or not sil.any():
+        return out
+    # only pixels within max_dist of the silhouette's box can be nearer than max_dist
+    ys, xs = np.nonzero(sil.any(axis=1))[0], np.nonzero(sil.any(axis=0))[0]
+    m = int(np.ceil(max_dist)) + 2
+    y0, y1 = max(ys[0] - m, 0), min(ys[-1] + 1 + m, H)
+    x0, x1 = max(xs[0] - m, 0), min(xs[-1] + 1 + m, W)
+    crop = sil[y0:y1, x0:x1]
+    d_in = cv2.distanceTransform(crop.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    if crop.all():   # box is the whole image and fully covered is excluded above
+        d_out = np.zeros_like(d_in)
+    else:
+        d_out = cv2.distanceTransform((~crop).astype(np.uint8), cv2.DIST_L2,
+                                      cv2.DIST_MASK_PRECISE)
+    d = np.where(crop, d_in, d_out) - np.float32(0.5)
+    out[y0:y1, x0:x1] = np.clip(d, 0.0, max_dist)
+    return out
+
+
+def chamfer_map(edges, sil, max_dist=50.0):
+    """D = min(DT(edges), max_dist) + min(DT(boundary of sil), max_dist), float32 (H, W)
+    in pixels (method.md §6).  edges, sil: bool (H, W); either may be None (term omitted)."""
+    out = None
+    if edges is not None:
+        edges = np.asarray(edges, bool)
+        out = _dt_to_zero(~edges, max_dist)
+    if sil is not None:
+        b = silhouette_boundary_distance(sil, max_dist)
+        out = b if out is None else out + b
+    if out is None:
+        raise MocapInputError("chamfer_map: neither edges nor silhouette given")
+    return out.astype(np.float32)
+
+
+# --------------------------------------------------------------------------- bilinear
+def bilinear(m, uv):
+    """Bilinear read of a float map with its exact derivative.
+
+    m: (H, W) array; uv: (N, 2) pixel coordinates (u = column, v = row, (0, 0) =
+    centre of the top-left pixel).  Returns (values (N,) float64, grad (N, 2)
+    float64 = d value / d (u, v)).  The derivative is the exact one of the
+    piecewise-bilinear surface on the cell containing the point (a point exactly
+    on a cell line uses the cell to its right / below, except on the last row /
+    column).  Coordinates outside [0, W-1] x [0, H-1] are clamped to the border,
+    and the derivative along a clamped coordinate is zero (exact derivative of
+    the clamped read).
+    """
+    m = np.asarray(m)
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    H, W = m.shape
+    u, v = uv[:, 0], uv[:, 1]
+    uc = np.clip(u, 0.0, W - 1.0)
+    vc = np.clip(v, 0.0, H - 1.0)
+    u_in = (u >= 0.0) & (u <= W - 1.0)
+    v_in = (v >= 0.0) & (v <= H - 1.0)
+    i0 = np.minimum(np.floor(uc).astype(np.int64), max(W - 2, 0))
+    j0 = np.minimum(np.floor(vc).astype(np.int64), max(H - 2, 0))
+    i1 = np.minimum(i0 + 1, W - 1)
+    j1 = np.minimum(j0 + 1, H - 1)
+    fu = uc - i0
+    fv = vc - j0
+    m00 = m[j0, i0].astype(np.float64)
+    m01 = m[j0, i1].astype(np.float64)
+    m10 = m[j1, i0].astype(np.float64)
+    m11 = m[j1, i1].astype(np.float64)
+    top = m00 + fu * (m01 - m00)
+    bot = m10 + fu * (m11 - m10)
+    val = top + fv * (bot - top)
+    du = (1.0 - fv) * (m01 - m00) + fv * (m11 - m10)
+    dv = bot - top
+    du = np.where(u_in & (W > 1), du, 0.0)
+    dv = np.where(v_in & (H > 1), dv, 0.0)
+    return val, np.stack([du, dv], axis=1)
+
+
+# --------------------------------------------------------------------------- per frame
+@dataclass
+class FrameFeatures:
+    """Features of one camera image.
+
+    silhouette: bool (H, W); edges: bool (H, W); orientation: float32 (H, W) edge
+    tangent angle in [0, pi); edge_points: (M, 2) float64 (u, v) of the edge pixels
+    (row-major order); dmap: float32 (H, W) chamfer map (px); probability:
+    float32 (H, W) foreground probability or None.
+    """
+    silhouette: np.ndarray
+    edges: np.ndarray
+    orientation: np.ndarray
+    edge_points: np.ndarray
+    dmap: np.ndarray
+    probability: np.ndarray = None
+
+
+def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
+                     max_dist=50.0, refine=True, sil=None):
+    """Silhouette, colour edges masked by the silhouette dilated by
+    ``edge_mask_dilate`` px (0: no mask), and the chamfer map of one camera image.
+
+    img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (may be None if ``sil``,
+    a bool (H, W) silhouette, is given).  Returns FrameFeatures.
+    """
+    img = _as_bgr(img)
+    prob = None
+    if sil is None:
+        if bg is None:
+            raise MocapInputError("compute_features: needs a background model or a silhouette")
+        prob = bg.foreground_probability(img)
+        sil = silhouette(img, None, refine=refine, prob=prob)
+    sil = np.asarray(sil, bool)
+    mask = None
+    if edge_mask_dilate and edge_mask_dilate > 0:
+        r = int(edge_mask_dilate)
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        mask = cv2.dilate(sil.astype(np.uint8), k) > 0
+    edges, ori = color_edges(img, sigma=sigma, low=low, high=high, mask=mask)
+    rows, cols = np.nonzero(edges)
+    pts = np.stack([cols, rows], axis=1).astype(np.float64)
+    dmap = chamfer_map(edges, sil, max_dist=max_dist)
+    return FrameFeatures(sil, edges, ori, pts, dmap, prob)
+
+
+# --------------------------------------------------------------------------- oriented edges
+def oriented_kernel(length, angle, sigma_along=None, sigma_across=2.0, extent_along=2.5,
+                    extent_across=3.5):
+    """Anisotropic Gaussian-derivative kernel for a segment of ``length`` px at
+    ``angle`` (rad, direction t = (cos a, sin a) in (u, v)).
+
+    The kernel is the derivative across the segment, along n = (-sin a, cos a), of a
+    Gaussian with sigma_along (default length / 4, at least sigma_across) along t and
+    sigma_across along n, truncated at extent_along * sigma_along and
+    extent_across * sigma_across.  It is normalised so that correlating it with
+    the ramp I(x) = x . n gives exactly 1: cv2.filter2D(img, -1, kernel) (a
+    correlation, anchor at the centre) then returns the directional derivative
+    dI/dn in grey levels / px (a step of height h across n peaks at
+    h / (sqrt(2 pi) sigma_across)).
+
+    Returns (kernel float32 (k, k), centre (c, c) index of the origin, normal n (2,)).
+    """
+    sa = float(sigma_across)
+    sl = max(float(length) / 4.0 if sigma_along is None else float(sigma_along), sa)
+    t = np.array([np.cos(angle), np.sin(angle)])
+    n = np.array([-t[1], t[0]])
+    ra, rc = extent_along * sl, extent_across * sa
+    half = max(1, int(np.ceil(max(ra * abs(t[0]) + rc * abs(n[0]),
+                                  ra * abs(t[1]) + rc * abs(n[1])))))
+    xs = np.arange(-half, half + 1, dtype=np.float64)
+    X, Y = np.meshgrid(xs, xs)                 # X = u offset (column), Y = v offset (row)
+    along = X * t[0] + Y * t[1]
+    across = X * n[0] + Y * n[1]
+    inside = (np.abs(along) <= ra) & (np.abs(across) <= rc)
+    g = np.exp(-0.5 * (along / sl) ** 2 - 0.5 * (across / sa) ** 2) * inside
+    k = across * g
+    k /= (k * across).sum()                    # exact on a discrete ramp along n
+    return k.astype(np.float32), (half, half), n
+
+
+def _shift(a, du, dv):
+    """a sampled at (u + du, v + dv), bilinear, border replicated."""
+    M = np.float32([[1, 0, du], [0, 1, dv]])
+    return cv2.warpAffine(a, M, (a.shape[1], a.shape[0]),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def oriented_edges(img, segments, sigma_across=2.0, angle_tol_deg=20.0, low=1.5, high=4.0,
+                   band=None, sigma_along=None, return_strength=False):
+    """Model-based oriented edges (method.md §5, thesis §5.1.2.3).
+
+    img: uint8 (H, W, 3) BGR; segments: (S, 2, 2) pixel coordinates [[u0, v0],
+    [u1, v1]] of projected rim segments.  For each segment, on the pixels within
+    ``band`` px (default max(4 sigma_across, 6)) of it and within its extent, the
+    image is filtered with ``oriented_kernel`` (sigma_along = length / 4) on each
+    channel; channels combine as sqrt(sum_c r_c^2) (= sqrt(n^T G n), the colour
+    structure tensor along the normal); non-maximum suppression along n (bilinear
+    neighbours at +-n), hysteresis (low, high in grey levels / px of dI/dn) inside
+    the band; then an edge pixel is kept only if its local edge orientation
+    (isotropic structure tensor at sigma_across) is within ``angle_tol_deg`` of
+    the segment's.  Returns the union as bool (H, W) (and the max strength map
+    float32 (H, W) if ``return_strength``).
+    """
+    img = _as_bgr(img)
+    H, W = img.shape[:2]
+    segs = np.asarray(segments, np.float64).reshape(-1, 2, 2)
+    out = np.zeros((H, W), bool)
+    strength = np.zeros((H, W), np.float32) if return_strength else None
+    if band is None:
+        band = max(4.0 * sigma_across, 6.0)
+    tol = np.deg2rad(angle_tol_deg)
+    f_all = img.astype(np.float32)
+    for p0, p1 in segs:
+        d = p1 - p0
+        L = float(np.hypot(*d))
+        if not np.isfinite(L) or L < 1.0:
+            continue
+        ang = float(np.arctan2(d[1], d[0]))
+        kern, (c, _), n = oriented_kernel(L, ang, sigma_along, sigma_across)
+        # region: the band around the segment, padded by the kernel half size
+        lo_uv = np.floor(np.minimum(p0, p1) - band).astype(int)
+        hi_uv = np.ceil(np.maximum(p0, p1) + band).astype(int) + 1
+        bx0, by0 = max(lo_uv[0], 0), max(lo_uv[1], 0)
+        bx1, by1 = min(hi_uv[0], W), min(hi_uv[1], H)
+        if bx1 - bx0 < 2 or by1 - by0 < 2:
+            continue
+        px0, py0 = max(bx0 - c, 0), max(by0 - c, 0)
+        px1, py1 = min(bx1 + c, W), min(by1 + c, H)
+        patch = f_all[py0:py1, px0:px1]
+        r = cv2.filter2D(patch, cv2.CV_32F, kern, borderType=cv2.BORDER_REPLICATE)
+        s = np.sqrt(np.einsum("hwc,hwc->hw", r, r))
+        # band mask in patch coordinates
+        vv, uu = np.mgrid[py0:py1, px0:px1]
+        t = d / L
+        rel_u, rel_v = uu - p0[0], vv - p0[1]
+        al = rel_u * t[0] + rel_v * t[1]
+        ac = rel_u * n[0] + rel_v * n[1]
+        inband = (al >= -1.0) & (al <= L + 1.0) & (np.abs(ac) <= band)
+        inband &= (uu >= bx0) & (uu < bx1) & (vv >= by0) & (vv < by1)
+        s_plus = _shift(s, n[0], n[1])
+        s_minus = _shift(s, -n[0], -n[1])
+        nms = inband & (s >= s_plus) & (s > s_minus)
+        weak = nms & (s >= low)
+        strong = weak & (s >= high)
+        e = _hysteresis(weak, strong)
+        if e.any():
+            Jxx, Jxy, Jyy = _structure_tensor(patch, sigma_across, 0.0)
+            _, theta_g = _tensor_strength_angle(Jxx, Jxy, Jyy)
+            ori = theta_g + np.pi / 2
+            diff = np.abs(((ori - ang) + np.pi / 2) % np.pi - np.pi / 2)
+            e &= diff <= tol
+        out[py0:py1, px0:px1] |= e
+        if return_strength:
+            sub = strength[py0:py1, px0:px1]
+            np.maximum(sub, np.where(inband, s, 0.0).astype(np.float32), out=sub)
+    return (out, strength) if return_strength else out
