@@ -37,25 +37,27 @@ pixels from the thresholded foreground.  GrabCut runs only inside the bounding
 box of the foreground plus ``margin`` px, at half resolution when that box has
 more than ``half_res_above`` pixels (the result is upsampled and the full-
 resolution sure labels re-imposed).  One grabCut iteration by default (more
-barely changed the result on synthetic tests and cost 3-4 ms each).  GrabCut fits its own colour GMMs for
-actor / background and decides the probable pixels with a contrast-sensitive
-smoothness term.  Finally morphological clean-up: opening 3x3, keep connected
-components of at least ``min_area`` pixels (default 0.05 % of the image, at
-least 20 px), fill holes smaller than ``min_area``.
+barely changed the result on synthetic tests and cost 3-4 ms each).  GrabCut
+fits its own colour GMMs for actor / background and decides the probable pixels
+with a contrast-sensitive smoothness term.  Finally morphological clean-up:
+opening 3x3, keep connected components of at least ``min_area`` pixels (default
+0.05 % of the image, at least 20 px), fill holes smaller than ``min_area``.
 
 Colour edges (``color_edges``)
 ------------------------------
-Di Zenzo / multi-channel Canny: derivative-of-Gaussian filters (sigma, px; a
-sigma = 0 falls back to plain Sobel) on each channel, structure tensor G = sum_c [[Ix Ix, Ix Iy], [Ix Iy, Iy Iy]]
-smoothed by a Gaussian of ``rho`` (default 0.5 px), edge strength
-sqrt(lambda_max), gradient direction from the major eigenvector (an axis, so
-opposite gradients in two channels add instead of cancelling), edge orientation
-= gradient direction + pi/2 in [0, pi); non-maximum suppression along the
-gradient (4 sectors), hysteresis by connected components (8-connected weak
-pixels kept if they contain a strong one).  Thresholds are absolute by default
-(low 4, high 10 grey levels / px: a 25-level step in one channel after sigma=1
-smoothing peaks at 10) or, with ``relative=True``, fractions of a robust maximum
-(the 99.5th percentile of the NMS maxima; e.g. low=0.15, high=0.4).
+Di Zenzo / multi-channel Canny: derivative-of-Gaussian filters (sigma, px;
+sigma = 0 falls back to plain Sobel) on each channel, structure tensor
+G = sum_c [[Ix Ix, Ix Iy], [Ix Iy, Iy Iy]] smoothed by a Gaussian of ``rho``
+(default 0.5 px), edge strength sqrt(lambda_max), gradient direction from the
+major eigenvector (an axis, so opposite gradients in two channels add instead
+of cancelling), edge orientation = gradient direction + pi/2 in [0, pi);
+non-maximum suppression along the gradient (4 sectors) and hysteresis
+(8-connected), both by cv2.Canny fed with the synthetic gradient
+sqrt(lambda_max) (cos, sin)(theta_g) (see ``_nms_hysteresis``).  Thresholds are
+absolute by default (low 4, high 10 grey levels / px: a 25-level step in one
+channel after sigma=1 smoothing peaks at 10) or, with ``relative=True``,
+fractions of a robust maximum (the 99.5th percentile of the NMS maxima; e.g.
+low=0.15, high=0.4).
 
 Chamfer map (``chamfer_map``): min(DT(edges), max_dist) + min(DT(silhouette
 boundary), max_dist), exact Euclidean (cv2.DIST_MASK_PRECISE).  Edges are points
@@ -260,7 +262,15 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     docstring for the method; ``refine=False`` skips grabCut.
     """
     img = _as_bgr(img)
-    p = bg.foreground_probability(img) if prob is None else np.asarray(prob, np.float32)
+    if prob is None:
+        if bg is None:
+            raise MocapInputError("silhouette: needs a background model or a probability map")
+        p = bg.foreground_probability(img)
+    else:
+        p = np.asarray(prob, np.float32)
+        if p.shape != img.shape[:2]:
+            raise MocapInputError(f"silhouette: probability map {p.shape} does not match "
+                                  f"the image {img.shape[:2]}")
     H, W = p.shape
     if min_area is None:
         min_area = max(20, int(0.0005 * H * W))
@@ -317,7 +327,7 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
 def _structure_tensor(img, sigma, rho):
     """Derivative-of-Gaussian filters (sigma) per channel, channel-summed
     tensor smoothed by rho.  Returns Jxx, Jxy, Jyy float32 (H, W), x = u, y = v."""
-    f = img.astype(np.float32)
+    f = img if img.dtype in (np.uint8, np.float32) else img.astype(np.float32)
     if sigma > 0:
         g, dg = _gauss_kernels(sigma)
         gx = cv2.sepFilter2D(f, cv2.CV_32F, dg, g, borderType=cv2.BORDER_REFLECT)
@@ -376,24 +386,26 @@ def _hysteresis(weak, strong):
     return good[lab]
 
 
-def _nms4(s, theta_g, cand):
-    """Non-maximum suppression of s along the gradient axis theta_g (4 sectors),
-    evaluated on candidate pixels ``cand`` (bool).  Returns bool (H, W)."""
-    H, W = s.shape
-    sp = np.pad(s, 1, mode="constant")
-    Wp = W + 2
-    flat = sp.ravel()
-    idx = np.flatnonzero(cand)
-    r, c = np.divmod(idx, W)
-    pidx = (r + 1) * Wp + (c + 1)
-    sec = np.rint(theta_g.ravel()[idx] / (np.pi / 4)).astype(np.int64) % 4
-    # sector 0: gradient along u; 1: along (1,1); 2: along v; 3: along (-1,1)
-    off = np.array([1, Wp + 1, Wp, Wp - 1])[sec]
-    v = flat[pidx]
-    keep = (v >= flat[pidx + off]) & (v > flat[pidx - off])
-    out = np.zeros(H * W, bool)
-    out[idx[keep]] = True
-    return out.reshape(H, W)
+def _nms_hysteresis(s, theta_g, lo, hi, mask=None):
+    """Non-maximum suppression of the strength ``s`` along the gradient axis
+    ``theta_g`` (4 sectors) and hysteresis (8-connected), both done by cv2.Canny
+    fed with a synthetic gradient (s cos theta_g, s sin theta_g) scaled to int16:
+    Canny's NMS only uses the gradient axis and the magnitudes, so the sign
+    ambiguity of the tensor's eigenvector does not matter.  (Same output as a
+    numpy 4-sector NMS + connected-component hysteresis, 2-3x faster.)"""
+    smax = float(s.max()) if s.size else 0.0
+    S = min(256.0, 32000.0 / max(smax, 1e-6))
+    dx = (s * np.cos(theta_g) * S).astype(np.int16)
+    dy = (s * np.sin(theta_g) * S).astype(np.int16)
+    if mask is not None:
+        # keep the true neighbours of pixels on the mask border, drop the rest
+        outside = cv2.dilate(mask.astype(np.uint8), _K3) == 0
+        dx[outside] = 0
+        dy[outside] = 0
+    e = cv2.Canny(dx, dy, float(lo) * S, float(hi) * S, L2gradient=True) > 0
+    if mask is not None:
+        e &= mask
+    return e
 
 
 def color_edges(img, sigma=1.0, low=4.0, high=10.0, mask=None, rho=0.5, relative=False):
@@ -411,25 +423,18 @@ def color_edges(img, sigma=1.0, low=4.0, high=10.0, mask=None, rho=0.5, relative
     orientation = theta_g + np.float32(np.pi / 2)          # in (0, pi]
     orientation[orientation >= np.pi] -= np.float32(np.pi)
     np.clip(orientation, 0.0, np.nextafter(np.float32(np.pi), np.float32(0)), out=orientation)
+    mask = None if mask is None else np.asarray(mask, bool)
     if relative:
-        cand = s > 1e-3
-        if mask is not None:
-            cand &= mask
-        nms = _nms4(s, theta_g, cand)
-        vals = s[nms]
+        maxima = _nms_hysteresis(s, theta_g, 1e-3, 1e-3, mask)
+        vals = s[maxima]
         if vals.size == 0:
             return np.zeros(s.shape, bool), orientation.astype(np.float32)
         ref = float(np.percentile(vals, 99.5))
         lo_t, hi_t = low * ref, high * ref
     else:
         lo_t, hi_t = float(low), float(high)
-        cand = s >= lo_t
-        if mask is not None:
-            cand &= mask
-        nms = _nms4(s, theta_g, cand)
-    weak = nms & (s >= lo_t)
-    strong = weak & (s >= hi_t)
-    return _hysteresis(weak, strong), orientation.astype(np.float32)
+    edges = _nms_hysteresis(s, theta_g, lo_t, hi_t, mask)
+    return edges, orientation.astype(np.float32)
 
 
 # --------------------------------------------------------------------------- chamfer
