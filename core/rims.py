@@ -118,33 +118,52 @@ def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
     Exact: ray / quadric intersection with the lateral surface restricted to
     0 <= z <= h, plus the two elliptical caps.  Returns (M,) bool.
     """
-    M = len(P)
-    q0 = np.einsum("kji,kj->ki", R, C[None, :] - o)                        # (K, 3)
-    q1 = np.einsum("kji,mkj->mki", R, P[:, None, :] - o[None, :, :])        # (M, K, 3)
-    d = q1 - q0[None]
-    a2, b2 = (a * a)[None], (b * b)[None]
-    w0 = 1 + k[None] * q0[None, :, 2]
-    wd = k[None] * d[..., 2]
-    A = b2 * d[..., 0] ** 2 + a2 * d[..., 1] ** 2 - a2 * b2 * wd ** 2
-    B = 2 * (b2 * q0[None, :, 0] * d[..., 0] + a2 * q0[None, :, 1] * d[..., 1] - a2 * b2 * w0 * wd)
-    Cq = b2 * q0[None, :, 0] ** 2 + a2 * q0[None, :, 1] ** 2 - a2 * b2 * w0 ** 2
-    hit = np.zeros((M, len(a)), dtype=bool)
+    M, K = len(P), len(a)
+    hit = np.zeros((M, K), dtype=bool)
+    # bounding spheres first: only (point, cone) pairs whose sphere meets the segment
+    taper = np.maximum(1.0, np.abs(1 + k * h))
+    ctr = o + R[:, :, 2] * (h / 2)[:, None]                                # (K, 3)
+    rad = np.sqrt((h / 2) ** 2 + (np.maximum(a, b) * taper) ** 2)
+    d = P - C[None]                                                        # (M, 3)
+    dd = np.maximum((d * d).sum(1), 1e-300)
+    w = ctr[None] - C[None, None]                                          # (1, K, 3)
+    s_ = np.clip((w * d[:, None]).sum(-1) / dd[:, None], 0.0, 1.0)         # (M, K)
+    near = ((w - s_[..., None] * d[:, None]) ** 2).sum(-1) <= rad[None] ** 2
+    if own is not None:
+        own_a = np.asarray(own)
+        sel = own_a >= 0
+        near[np.nonzero(sel)[0], own_a[sel]] = False
+    mi, ki = np.nonzero(near)
+    if len(mi) == 0:
+        return hit.any(axis=1)
+    Rk, ok_, ak, bk, kk, hk = R[ki], o[ki], a[ki], b[ki], k[ki], h[ki]
+    q0 = np.einsum("nji,nj->ni", Rk, C[None, :] - ok_)                     # (n, 3)
+    q1 = np.einsum("nji,nj->ni", Rk, P[mi] - ok_)
+    dv = q1 - q0
+    a2, b2 = ak * ak, bk * bk
+    w0 = 1 + kk * q0[:, 2]
+    wd = kk * dv[:, 2]
+    A = b2 * dv[:, 0] ** 2 + a2 * dv[:, 1] ** 2 - a2 * b2 * wd ** 2
+    B = 2 * (b2 * q0[:, 0] * dv[:, 0] + a2 * q0[:, 1] * dv[:, 1] - a2 * b2 * w0 * wd)
+    Cq = b2 * q0[:, 0] ** 2 + a2 * q0[:, 1] ** 2 - a2 * b2 * w0 ** 2
     disc = B * B - 4 * A * Cq
-    ok = disc >= 0
-    sq = np.sqrt(np.where(ok, disc, 0.0))
+    okd = disc >= 0
+    sq = np.sqrt(np.where(okd, disc, 0.0))
+    hp = np.zeros(len(mi), dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore"):
         for sgn in (-1.0, 1.0):
             s = np.where(np.abs(A) > 1e-15, (-B + sgn * sq) / (2 * A), -Cq / np.where(B == 0, np.inf, B))
-            zz = q0[None, :, 2] + s * d[..., 2]
+            zz = q0[:, 2] + s * dv[:, 2]
             ww = w0 + s * wd
-            hit |= ok & (s > eps) & (s < 1 - eps) & (zz >= 0) & (zz <= h[None]) & (ww > 0)
+            hp |= okd & (s > eps) & (s < 1 - eps) & (zz >= 0) & (zz <= hk) & (ww > 0)
         # caps at z = 0 and z = h
-        for zc, wc in ((0.0, np.ones_like(k)), (h, 1 + k * h)):
-            s = (np.broadcast_to(zc, k.shape)[None] - q0[None, :, 2]) / d[..., 2]
-            x = q0[None, :, 0] + s * d[..., 0]
-            y = q0[None, :, 1] + s * d[..., 1]
-            inside = (x / (a[None] * wc[None])) ** 2 + (y / (b[None] * wc[None])) ** 2 <= 1
-            hit |= (s > eps) & (s < 1 - eps) & inside
+        for zc, wc in ((np.zeros_like(hk), np.ones_like(kk)), (hk, 1 + kk * hk)):
+            s = (zc - q0[:, 2]) / dv[:, 2]
+            x = q0[:, 0] + s * dv[:, 0]
+            y = q0[:, 1] + s * dv[:, 1]
+            inside = (x / (ak * wc)) ** 2 + (y / (bk * wc)) ** 2 <= 1
+            hp |= (s > eps) & (s < 1 - eps) & inside
+    hit[mi, ki] = hp
     if own is not None:
         own = np.asarray(own)
         sel = own >= 0

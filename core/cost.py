@@ -1,0 +1,234 @@
+"""The symmetric chamfer cost and its analytic Jacobian (method.md §6-7).
+
+For a pose displacement ``x`` (44,) the residual vector stacks, over cameras c:
+
+* model -> image: ``w_m * D_c(u_i)`` for every *visible* rim sample i (eq 5.14), with
+  D_c the chamfer map (distance to the nearest edge + distance to the silhouette
+  boundary) read bilinearly; d u_i / dx = J_I (A + B) J_H (eq 4.42);
+* image -> model: ``w_i * d_c(y_j)`` for a random subset of image edge points y_j,
+  d the distance to the nearest projected visible rim segment (eq 5.18), truncated at
+  ``image_cap`` px (a point that far from the model is clutter, not body);
+* a weak prior ``w_p * (x - x_prior)`` on the joint angles (not on the root), which
+  keeps DOFs the images do not constrain (twists, wrists) where the prediction put them.
+
+Visibility is recomputed at every evaluation but treated as constant for the
+derivative (it is piecewise constant).  Each camera's terms are normalised by its
+sample count so that cameras weigh the same whatever the actor's size in them.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import rims as rm
+from . import skeleton as sk
+from .features import bilinear
+
+
+@dataclass
+class CostConfig:
+    n_samples: int = 8            #: samples per rim
+    n_image_points: int = 160     #: image edge points drawn per camera per iteration
+    w_model: float = 1.0
+    w_image: float = 0.5
+    image_cap: float = 25.0       #: px: image points further than this from the model are ignored
+    image_segments: int = 3       #: straight pieces per projected rim for the image -> model distance
+    w_prior: float = 2.0          #: per radian, on joint angles
+    sliding: bool = True          #: use the sliding term B of the rim Jacobian
+
+
+@dataclass
+class CameraObs:
+    """What the cost needs of one camera at one frame."""
+    cam: object                   #: core.camera.Camera
+    dmap: np.ndarray              #: (H, W) float32 chamfer map, px
+    edge_points: np.ndarray       #: (M, 2) image points for the image -> model term
+    sil: np.ndarray = None        #: (H, W) bool silhouette (reports, sizing)
+
+
+@dataclass
+class Evaluation:
+    r: np.ndarray
+    J: np.ndarray = None
+    n_visible: int = 0
+    model_dist: list = field(default_factory=list)   #: per camera: D at visible samples (px)
+    projected: list = field(default_factory=list)    #: per camera: (uv (C,2,N,2), visible (C,2,N))
+
+
+class ChamferCost:
+    """Residuals and Jacobian of the contour distance for one frame."""
+
+    def __init__(self, skel, body, obs, config=None, prior=None, prior_weight_mask=None):
+        self.skel, self.body, self.obs = skel, body, obs
+        self.cfg = config or CostConfig()
+        self.prior = np.zeros(sk.N_DOF) if prior is None else np.asarray(prior, float)
+        pm = np.ones(sk.N_DOF) if prior_weight_mask is None else np.asarray(prior_weight_mask, float)
+        pm[:sk.N_ROOT] = 0.0
+        self.prior_w = pm * self.cfg.w_prior
+        self.subsets = None
+
+    def draw_subsets(self, rng):
+        """Draw the random image-point subsets (re-drawn each LM iteration)."""
+        out = []
+        for ob in self.obs:
+            m = len(ob.edge_points)
+            n = min(self.cfg.n_image_points, m)
+            out.append(ob.edge_points[rng.choice(m, n, replace=False)] if n else np.zeros((0, 2)))
+        self.subsets = out
+
+    def __call__(self, pose, x, jac=True, keep_projection=False):
+        cfg, body = self.cfg, self.body
+        kin = sk.forward_kinematics(self.skel, pose, x)
+        R, o = body.world_frames(kin)
+        twists = kin.segment_twists(body.seg) if jac else None
+        C = len(body)
+        N = cfg.n_samples
+        own = np.repeat(np.arange(C), 2 * N)
+        rs, Js = [], []
+        ev = Evaluation(r=None)
+        for ci, ob in enumerate(self.obs):
+            cam = ob.cam
+            rim = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, cam.center, n=N)
+            P = rim.P.reshape(-1, 3)
+            valid = np.repeat(rim.valid.reshape(-1), N)
+            front = cam.to_camera(P)[:, 2] > 0.05
+            cand = valid & front
+            hidden = np.zeros(len(P), bool)
+            if cand.any():
+                hidden[cand] = rm.segment_occluded(cam.center, P[cand], R, o, body.a, body.b,
+                                                   body.k, body.h, own=own[cand])
+            vis = cand & ~hidden
+            idx = np.nonzero(vis)[0]
+            uv_all = np.full((len(P), 2), np.nan)
+            if jac:
+                uv, Juv = cam.project_jacobian(P[idx])
+            else:
+                uv, Juv = cam.project(P[idx]), None
+            uv_all[idx] = uv
+            Hh, Ww = ob.dmap.shape
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] <= Ww - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= Hh - 1)
+            d, g = bilinear(ob.dmap, uv)
+            # outside the image: treat as a maximal distance with no gradient
+            d = np.where(inside, d, float(ob.dmap.max()) if ob.dmap.size else 0.0)
+            g[~inside] = 0.0
+            wm = cfg.w_model / np.sqrt(max(len(idx), 1))
+            rs.append(wm * d)
+            ev.model_dist.append(d[inside])
+            ev.n_visible += int(inside.sum())
+            dP = None
+            if jac:
+                dP_all = rm.rim_point_jacobian(rim, twists, sliding=cfg.sliding).reshape(-1, 3, sk.N_DOF)
+                dP = dP_all[idx]
+                duv = np.einsum("nij,njd->nid", Juv, dP)            # (n, 2, D)
+                Js.append(wm * np.einsum("ni,nid->nd", g, duv))
+            # image -> model
+            if self.subsets is not None and len(self.subsets[ci]) and len(idx) > 1:
+                r2, J2 = self._image_to_model(self.subsets[ci], uv_all.reshape(C, 2, N, 2),
+                                              vis.reshape(C, 2, N), idx, duv if jac else None)
+                rs.append(r2)
+                if jac:
+                    Js.append(J2)
+            if keep_projection:
+                ev.projected.append((uv_all.reshape(C, 2, N, 2), vis.reshape(C, 2, N)))
+        # prior
+        rp = self.prior_w * (x - self.prior)
+        rs.append(rp)
+        if jac:
+            Js.append(np.diag(self.prior_w))
+        ev.r = np.concatenate(rs)
+        if jac:
+            ev.J = np.concatenate(Js, axis=0)
+        return ev
+
+    def _image_to_model(self, Y, uv, vis, idx, duv):
+        """Distances from image points Y (M, 2) to the visible projected rim polylines."""
+        cfg = self.cfg
+        N = uv.shape[2]
+        st = max(1, int(np.ceil((N - 1) / cfg.image_segments)))
+        knots = np.arange(0, N, st)
+        if knots[-1] != N - 1:
+            knots = np.append(knots, N - 1)
+        k0s, k1s = knots[:-1], knots[1:]
+        seg_ok = vis[:, :, k0s] & vis[:, :, k1s]                     # (C, 2, nseg)
+        ci, ri, kk = np.nonzero(seg_ok)
+        if len(ci) == 0:
+            return np.zeros(0), np.zeros((0, sk.N_DOF))
+        si, si1 = k0s[kk], k1s[kk]
+        q0 = uv[ci, ri, si]
+        q1 = uv[ci, ri, si1]
+        e = q1 - q0                                                  # (S, 2)
+        ee = np.maximum((e * e).sum(1), 1e-12)
+        w = Y[:, None, :] - q0[None]                                 # (M, S, 2)
+        we = w[..., 0] * e[None, :, 0] + w[..., 1] * e[None, :, 1]
+        s = np.clip(we / ee[None], 0.0, 1.0)                         # (M, S)
+        ww = w[..., 0] ** 2 + w[..., 1] ** 2
+        dist2 = ww - 2 * s * we + s * s * ee[None]
+        best = np.argmin(dist2, axis=1)
+        m_idx = np.arange(len(Y))
+        diff = w[m_idx, best] - s[m_idx, best][:, None] * e[best]
+        dist = np.sqrt(np.maximum(dist2[m_idx, best], 0.0))
+        keep = dist < cfg.image_cap
+        wi = cfg.w_image / np.sqrt(max(len(Y), 1))
+        r = wi * np.where(keep, dist, 0.0)
+        if duv is None:
+            return r, None
+        # flat sample index -> row in duv
+        base = (ci * 2 + ri) * N
+        pos = np.full(uv.shape[0] * 2 * N, -1)
+        pos[idx] = np.arange(len(idx))
+        b = best
+        k0 = pos[base[b] + si[b]]
+        k1 = pos[base[b] + si1[b]]
+        sb = s[m_idx, b]
+        nvec = -diff / np.maximum(dist, 1e-9)[:, None]               # d dist / d q (closest point)
+        dq = (1 - sb)[:, None, None] * duv[k0] + sb[:, None, None] * duv[k1]   # (M, 2, D)
+        J = wi * np.einsum("mi,mid->md", nvec, dq)
+        J[~keep | (dist < 1e-9)] = 0.0
+        return r, J
+
+
+def levenberg_marquardt(cost, pose, free, x0=None, max_iter=20, rng=None, tol=1e-4, lam0=1e-3,
+                        redraw=True):
+    """Minimise ``|cost(pose, x).r|^2`` over the DOFs ``free`` (bool (44,)).
+
+    Own LM (Marquardt's diagonal scaling) so that the image-point subsets can be
+    re-drawn at every iteration as the thesis does: a trial step is accepted by
+    comparing costs on the *same* subsets.  Returns (x, info dict).
+    """
+    rng = rng or np.random.default_rng(0)
+    x = np.zeros(sk.N_DOF) if x0 is None else np.asarray(x0, float).copy()
+    lam = lam0
+    fi = np.nonzero(free)[0]
+    it = 0
+    n_eval = 0
+    history = []
+    for it in range(max_iter):
+        if redraw or cost.subsets is None:
+            cost.draw_subsets(rng)
+        ev = cost(pose, x, jac=True)
+        n_eval += 1
+        f0 = float(ev.r @ ev.r)
+        J = ev.J[:, fi]
+        A = J.T @ J
+        g = J.T @ ev.r
+        dA = np.diag(A).copy()
+        dA = np.maximum(dA, 1e-9 * max(dA.max(), 1e-12))
+        improved = False
+        for _ in range(8):
+            step = np.linalg.solve(A + lam * np.diag(dA), -g)
+            xt = x.copy()
+            xt[fi] += step
+            evt = cost(pose, xt, jac=False)
+            n_eval += 1
+            f1 = float(evt.r @ evt.r)
+            if f1 < f0:
+                x = xt
+                lam = max(lam / 3.0, 1e-7)
+                improved = True
+                break
+            lam *= 4.0
+        history.append(f0)
+        if not improved:
+            break
+        if (f0 - f1) < tol * f0 and np.abs(step).max() < 1e-3:
+            break
+    return x, {"iterations": it + 1, "evaluations": n_eval, "cost_history": history, "lambda": lam}

@@ -1,0 +1,219 @@
+"""Track a take: calibration + footage (+ plates) + init joints -> poses, joints, report.
+
+Streams frames (one frame of every camera in memory at a time), so memory stays flat
+with take length.  :func:`track_frames` is a generator, used by the headless command
+(blocking) and by the Blender operator's worker thread (progress and cancel between
+frames).
+"""
+import json
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import body as bd
+from . import skeleton as sk
+from .bvh import hanim_from_world, write_bvh
+from .cost import CameraObs
+from .errors import MocapInputError
+from .features import BackgroundModel, compute_features
+from .fileio import atomic_write_text
+from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
+from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints
+from .trc import write_trc
+
+
+def load_init_joints(path, cameras=None):
+    """Read ``{"frame": 0, "units": "m", "joints": {"l_hip": [x, y, z], ...}}``.
+
+    Returns (frame, joints dict in metres).  Checks the required joints and that every
+    joint projects inside at least one camera's image (names the joint otherwise).
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            d = json.load(f)
+    except OSError as e:
+        raise MocapInputError(f"cannot read init joints file {path}: {e.strerror}") from e
+    except json.JSONDecodeError as e:
+        raise MocapInputError(f"init joints file {path} is not valid JSON: {e}") from e
+    if not isinstance(d, dict) or not isinstance(d.get("joints"), dict):
+        raise MocapInputError(f'init joints file {path}: expected {{"frame": 0, "units": "m", "joints": {{...}}}}')
+    scale = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}.get(str(d.get("units", "m")).lower())
+    if scale is None:
+        raise MocapInputError(f"init joints file {path}: unknown units {d.get('units')!r} (m, cm or mm)")
+    joints = {}
+    for n, v in d["joints"].items():
+        if n not in TRC_JOINTS:
+            raise MocapInputError(f"init joints file {path}: unknown joint {n!r} (known: {', '.join(TRC_JOINTS)})")
+        a = np.asarray(v, float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise MocapInputError(f"init joints file {path}: joint {n!r} is not [x, y, z]")
+        joints[n] = a * scale
+    missing = [n for n in REQUIRED_INIT_JOINTS if n not in joints]
+    if missing:
+        raise MocapInputError(f"init joints file {path}: missing joints {', '.join(missing)}")
+    if cameras:
+        for n, p in joints.items():
+            seen = False
+            for cam in cameras:
+                if cam.to_camera(p[None])[0, 2] <= 0:
+                    continue
+                u, v = cam.project(p[None])[0]
+                w, h = cam.size
+                if 0 <= u <= w - 1 and 0 <= v <= h - 1:
+                    seen = True
+                    break
+            if not seen:
+                raise MocapInputError(f"init joints file {path}: joint {n!r} at {p.round(3).tolist()} m "
+                                      f"is outside every camera's view (check units and world frame)")
+    return int(d.get("frame", 0)), joints
+
+
+def background_models(plates, sources, frames, n_median=15):
+    """One BackgroundModel per camera, from its plate or (no plate) from the take itself.
+
+    Without a plate the background is learnt from ``n_median`` frames spread over the
+    take (the actor moves, so each pixel's mixture is dominated by the background).
+    """
+    bgs = []
+    for ci, src in enumerate(sources):
+        if plates and plates[ci] is not None:
+            pl = plates[ci]
+            imgs = [pl.read(i) for i in range(min(pl.frame_count, 10))]
+        else:
+            idx = np.linspace(frames.start, frames.stop - 1, min(n_median, len(frames))).astype(int)
+            imgs = [src.read(int(i)) for i in idx]
+        bgs.append(BackgroundModel().fit(imgs))
+    return bgs
+
+
+@dataclass
+class TakeResult:
+    frames: list = field(default_factory=list)          #: video frame indices
+    poses: list = field(default_factory=list)           #: skeleton.Pose per frame
+    joints: list = field(default_factory=list)          #: (15, 3) TRC_JOINTS per frame
+    residual_px: list = field(default_factory=list)
+    near_fraction: list = field(default_factory=list)
+    lost: list = field(default_factory=list)            #: video frame indices flagged lost
+    seconds: list = field(default_factory=list)
+    skel: object = None
+    body: object = None
+    init_rms_m: float = None
+
+
+def observe(images, cameras, bgs, pool=None):
+    """Features of one frame for every camera -> list of CameraObs."""
+    def one(ci):
+        f = compute_features(images[ci], bgs[ci])
+        return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette)
+    if pool is None:
+        return [one(i) for i in range(len(cameras))]
+    return list(pool.map(one, range(len(cameras))))
+
+
+def track_frames(cameras, sources, frames, init_joints, plates=None, model=17, config=None):
+    """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
+
+    ``state`` is the :class:`TakeResult` being filled (the same object every time), so
+    a consumer that stops early keeps what was tracked.
+    """
+    cfg = config or TrackerConfig()
+    skel = fit_skeleton_to_joints(init_joints)
+    body = bd.make_body(skel, model)
+    pose0, rms = fit_pose_to_joints(skel, init_joints)
+    state = TakeResult(skel=skel, body=body, init_rms_m=rms)
+    bgs = background_models(plates, sources, frames)
+    tracker = Tracker(skel, body, cfg)
+    with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:
+        for n, fi in enumerate(frames):
+            t0 = time.perf_counter()
+            images = [s.read(fi) for s in sources]
+            obs = observe(images, cameras, bgs, pool)
+            res = tracker.initialise(obs, pose0) if n == 0 else tracker.track(obs)
+            res.seconds = time.perf_counter() - t0
+            kin = sk.forward_kinematics(skel, res.pose)
+            J = sk.joint_positions(skel, kin, TRC_JOINTS)
+            state.frames.append(fi)
+            state.poses.append(res.pose)
+            state.joints.append(J)
+            state.residual_px.append(res.residual_px)
+            state.near_fraction.append(res.near_fraction)
+            state.seconds.append(res.seconds)
+            if res.lost:
+                state.lost.append(fi)
+            yield state, fi, res, J
+
+
+# ----------------------------------------------------------------------------- outputs
+
+BVH_SEGMENTS = tuple(i for i, s in enumerate(sk.SEGMENTS) if s[3] is not None)
+
+
+def bvh_arrays(skel, poses):
+    """H-Anim BVH of tracked poses: (BvhSkeleton, root_positions (F,3), local_rotations (F,J,3,3)).
+
+    Twist frames of the gimbal split are merged into their joint (a BVH joint has a full
+    3-axis rotation); the joint's orientation is that of the twist frame.  Root named
+    ``HumanoidRoot`` at the sacroiliac.
+    """
+    segs = BVH_SEGMENTS
+    names = ["HumanoidRoot" if i == 0 else sk.SEGMENTS[i][3] for i in segs]
+    # frame that carries the orientation: the twist child if any
+    carrier = {i: i for i in segs}
+    for i, s in enumerate(sk.SEGMENTS):
+        if s[3] is None:
+            carrier[sk.PARENTS[i]] = i
+    pos_in = {i: k for k, i in enumerate(segs)}
+
+    def bvh_parent(i):
+        p = sk.PARENTS[i]
+        while p >= 0 and p not in pos_in:
+            p = sk.PARENTS[p]
+        return pos_in[p] if p >= 0 else -1
+    parents = [bvh_parent(i) for i in segs]
+    F = len(poses)
+    X = np.zeros((F, len(segs), 3))
+    W = np.zeros((F, len(segs), 3, 3))
+    for f, p in enumerate(poses):
+        kin = sk.forward_kinematics(skel, p)
+        X[f] = kin.o[list(segs)]
+        W[f] = kin.R[[carrier[i] for i in segs]]
+    X0 = skel.rest_origins[list(segs)]
+    W0 = skel.rest_W[[carrier[i] for i in segs]]
+    ends = {}
+    for si, e in skel.end_offsets.items():
+        ends[pos_in[si]] = skel.rest_origins[si] + skel.rest_W[si] @ e
+    return hanim_from_world(names, parents, X, W, X0, W0, end_sites=ends)
+
+
+def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=None, frame_offset=0):
+    """Write take.trc, take.bvh and report.json into ``out_dir`` (each atomically)."""
+    os.makedirs(out_dir, exist_ok=True)
+    J = np.array(state.joints)
+    write_trc(os.path.join(out_dir, "take.trc"), TRC_JOINTS, J, fps=fps, first_frame=1)
+    skel_b, root, local = bvh_arrays(state.skel, state.poses)
+    write_bvh(os.path.join(out_dir, "take.bvh"), skel_b, root, local, fps=fps, scale=100.0)
+    secs = np.array(state.seconds)
+    report = {
+        "frames": len(state.frames),
+        "frame_indices": [int(f) for f in state.frames],
+        "fps": fps,
+        "cameras": [c.name for c in cameras],
+        "n_cameras": len(cameras),
+        "resolution": list(resolution),
+        "seconds_total": float(secs.sum()),
+        "seconds_per_frame": float(np.median(secs)) if len(secs) else None,
+        "residual_px": [float(r) for r in state.residual_px],
+        "near_fraction": [float(r) for r in state.near_fraction],
+        "lost": [int(f) for f in state.lost],
+        "init_joint_rms_m": state.init_rms_m,
+        "segment_lengths_m": {k: float(v) for k, v in state.skel.lengths.items()},
+        "body": state.body.to_dict(),
+        "cpu_count": os.cpu_count(),
+    }
+    if extra_report:
+        report.update(extra_report)
+    atomic_write_text(os.path.join(out_dir, "report.json"), json.dumps(report, indent=1))
+    return report

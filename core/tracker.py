@@ -1,0 +1,218 @@
+"""Per-frame tracking: prediction, hierarchical fit, loss of track (method.md §5.3-5.5, §7-8).
+
+* :func:`fit_skeleton_to_joints` sizes the chain from 3-D joint centres (init file or
+  triangulated markers): segment lengths from the joints, left/right averaged.
+* :func:`fit_pose_to_joints` fits the 44 DOF to 3-D joints by LM on the joint
+  positions (same chain Jacobian).
+* :class:`Tracker` fits each frame to the images: from the prediction, LM over all
+  DOF; the first frame is fitted hierarchically (root only, then trunk and limb roots,
+  then everything, thesis fig 5.29-5.30).
+* Loss of track: a frame is *lost* when the median model-to-image distance of the
+  visible contour samples exceeds ``lost_residual_px`` or the fraction of visible
+  samples within ``near_px`` of an image contour falls below ``lost_fraction``.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import skeleton as sk
+from .cost import ChamferCost, CostConfig, levenberg_marquardt
+from .joints import REQUIRED_INIT_JOINTS
+
+
+def _mean_len(J, a, b):
+    ds = [np.linalg.norm(np.asarray(J[x]) - np.asarray(J[y])) for x, y in zip(a, b)
+          if x in J and y in J]
+    return float(np.mean(ds)) if ds else None
+
+
+def fit_skeleton_to_joints(joints, height=None):
+    """Segment lengths from 3-D joint centres (dict name -> (3,), metres).
+
+    Lengths that the joints do not determine (head, hands, feet) scale with the
+    measured ones relative to the generic adult.  Returns a :class:`skeleton.Skeleton`.
+    """
+    missing = [n for n in REQUIRED_INIT_JOINTS if n not in joints]
+    if missing:
+        raise ValueError("init joints lack " + ", ".join(missing))
+    g = sk.generic_lengths()
+    L = {}
+    L["thigh"] = _mean_len(joints, ["l_hip", "r_hip"], ["l_knee", "r_knee"])
+    L["shin"] = _mean_len(joints, ["l_knee", "r_knee"], ["l_ankle", "r_ankle"])
+    L["upper_arm"] = _mean_len(joints, ["l_shoulder", "r_shoulder"], ["l_elbow", "r_elbow"])
+    L["forearm"] = _mean_len(joints, ["l_elbow", "r_elbow"], ["l_wrist", "r_wrist"])
+    L["hip_width"] = _mean_len(joints, ["l_hip"], ["r_hip"])
+    L["shoulder_width"] = _mean_len(joints, ["l_shoulder"], ["r_shoulder"])
+    L = {k: v for k, v in L.items() if v is not None}
+    hips = (np.asarray(joints["l_hip"]) + np.asarray(joints["r_hip"])) / 2
+    shoulders = (np.asarray(joints["l_shoulder"]) + np.asarray(joints["r_shoulder"])) / 2
+    up = shoulders - hips
+    trunk_len = np.linalg.norm(up)
+    up /= trunk_len
+    if "vc7" in joints:
+        vc7 = np.asarray(joints["vc7"])
+        spine = float((vc7 - hips) @ up)
+        L["clavicle_drop"] = max(0.0, spine - trunk_len)
+    else:
+        spine = trunk_len + g["clavicle_drop"] * trunk_len / (g["abdomen_offset"] + g["abdomen"] + g["thorax"] - g["clavicle_drop"])
+        L["clavicle_drop"] = spine - trunk_len
+    gs = g["abdomen_offset"] + g["abdomen"] + g["thorax"]
+    for k in ("abdomen_offset", "abdomen", "thorax"):
+        L[k] = g[k] * spine / gs
+    if "vc7" in joints and "skullbase" in joints:
+        L["neck"] = float(np.linalg.norm(np.asarray(joints["skullbase"]) - np.asarray(joints["vc7"])))
+    # overall scale for what the joints do not measure
+    ref = (g["thigh"] + g["shin"] + gs)
+    s = (L.get("thigh", g["thigh"]) + L.get("shin", g["shin"]) + spine) / ref
+    for k in ("head", "hand", "foot", "foot_drop", "ankle_height", "clavicle_inset", "neck"):
+        L.setdefault(k, g[k] * s)
+    return sk.Skeleton.from_lengths(L)
+
+
+def root_from_joints(joints):
+    """Root (R, t) from hips and shoulders: x to the actor's right, z up the trunk."""
+    lh, rh = np.asarray(joints["l_hip"], float), np.asarray(joints["r_hip"], float)
+    ls, rs = np.asarray(joints["l_shoulder"], float), np.asarray(joints["r_shoulder"], float)
+    t = (lh + rh) / 2
+    x = (rh - lh) + (rs - ls)
+    z = (ls + rs) / 2 - t
+    return sk.frame_from_zx(z, x), t
+
+
+def fit_pose_to_joints(skel, joints, pose0=None, iters=30, prior=1e-3):
+    """LM fit of the 44 DOF to 3-D joints (dict name -> (3,)).  Returns (Pose, rms metres)."""
+    names = [n for n in joints if n in sk.JOINT_SEGMENT]
+    target = np.array([joints[n] for n in names], float)
+    segs = np.array([sk.JOINT_SEGMENT[n] for n in names])
+    if pose0 is None:
+        R, t = root_from_joints(joints)
+        pose0 = sk.Pose(R, t, np.zeros(sk.N_ANGLES))
+        # start the arms hanging half way out (A-pose) so the fit picks the right branch
+    pose = pose0.copy()
+    for _ in range(3):
+        x = np.zeros(sk.N_DOF)
+        lam = 1e-3
+        for _ in range(iters):
+            kin = sk.forward_kinematics(skel, pose, x)
+            P = kin.o[segs]
+            r = np.concatenate([(P - target).ravel(), prior * x[6:]])
+            Jp = kin.point_jacobian(P, segs).reshape(-1, sk.N_DOF)
+            J = np.vstack([Jp, np.hstack([np.zeros((sk.N_ANGLES, 6)), prior * np.eye(sk.N_ANGLES)])])
+            A = J.T @ J
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), -J.T @ r)
+            kin2 = sk.forward_kinematics(skel, pose, x + step)
+            r2 = np.concatenate([(kin2.o[segs] - target).ravel(), prior * (x + step)[6:]])
+            if r2 @ r2 < r @ r:
+                x = x + step
+                lam /= 3
+            else:
+                lam *= 5
+            if np.abs(step).max() < 1e-7:
+                break
+        pose = pose.apply(x)
+    kin = sk.forward_kinematics(skel, pose)
+    rms = float(np.sqrt(np.mean(np.sum((kin.o[segs] - target) ** 2, axis=1))))
+    return pose, rms
+
+
+# DOF groups for the hierarchical initialisation
+def _dof_mask(segments):
+    m = np.zeros(sk.N_DOF, bool)
+    for k, (s, _) in enumerate(sk.ANGLE_DOFS):
+        if sk.SEGMENT_NAMES[s] in segments:
+            m[sk.N_ROOT + k] = True
+    return m
+
+
+ROOT_ONLY = np.r_[np.ones(6, bool), np.zeros(sk.N_ANGLES, bool)]
+LEVEL1 = ROOT_ONLY | _dof_mask({"abdomen", "thorax", "l_thigh", "r_thigh", "l_upper_arm", "r_upper_arm",
+                                 "l_clavicle", "r_clavicle", "neck"})
+LEVEL2 = LEVEL1 | _dof_mask({"l_shin", "r_shin", "l_forearm", "r_forearm", "l_thigh_twist", "r_thigh_twist",
+                              "l_upper_arm_twist", "r_upper_arm_twist", "head"})
+ALL = np.ones(sk.N_DOF, bool)
+HIERARCHY = (ROOT_ONLY, LEVEL1, LEVEL2, ALL)
+
+
+@dataclass
+class TrackerConfig:
+    cost: CostConfig = field(default_factory=CostConfig)
+    max_iter: int = 12
+    init_iter: int = 10
+    prediction_damping: float = 0.7     #: constant-velocity prediction, damped
+    lost_residual_px: float = 6.0
+    near_px: float = 3.0
+    lost_fraction: float = 0.45
+    seed: int = 0
+
+
+@dataclass
+class FrameResult:
+    pose: sk.Pose
+    residual_px: float            #: median model -> image distance of visible samples
+    near_fraction: float          #: fraction of visible samples within near_px of a contour
+    lost: bool
+    iterations: int
+    seconds: float = 0.0
+
+
+class Tracker:
+    """Frame-by-frame tracker.  ``track(obs)`` consumes one frame's CameraObs list."""
+
+    def __init__(self, skel, body, config=None):
+        self.skel, self.body = skel, body
+        self.cfg = config or TrackerConfig()
+        self.rng = np.random.default_rng(self.cfg.seed)
+        self.history = []        # absolute pose vectors of the last frames
+
+    def predict(self):
+        h = self.history
+        if not h:
+            raise RuntimeError("tracker not initialised")
+        cur = h[-1]
+        if len(h) < 2:
+            return cur.copy()
+        prev = h[-2]
+        d = self.cfg.prediction_damping
+        dR = cur.root_R @ prev.root_R.T
+        R = sk.expm_so3(d * sk.logm_so3(dR)) @ cur.root_R
+        return sk.Pose(R, cur.root_t + d * (cur.root_t - prev.root_t),
+                       cur.angles + d * (cur.angles - prev.angles))
+
+    def evaluate(self, obs, pose):
+        cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost)
+        ev = cost(pose, np.zeros(sk.N_DOF), jac=False, keep_projection=True)
+        d = np.concatenate(ev.model_dist) if ev.model_dist else np.zeros(0)
+        if len(d) == 0:
+            return float("inf"), 0.0, ev
+        return float(np.median(d)), float(np.mean(d < self.cfg.near_px)), ev
+
+    def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None):
+        """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info)."""
+        base = pose
+        prior = np.zeros(sk.N_DOF)
+        if prior_pose is not None:
+            prior[6:] = prior_pose.angles - base.angles
+        cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost, prior=prior)
+        x, info = levenberg_marquardt(cost, base, free, max_iter=iters or self.cfg.max_iter,
+                                      rng=self.rng)
+        return base.apply(x), info
+
+    def initialise(self, obs, pose):
+        """Hierarchical fit on the first frame, starting from ``pose``."""
+        its = 0
+        for free in HIERARCHY:
+            pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose)
+            its += info["iterations"]
+        self.history = [pose]
+        return self._result(obs, pose, its)
+
+    def track(self, obs):
+        pred = self.predict()
+        pose, info = self.fit(obs, pred, prior_pose=pred)
+        self.history = (self.history + [pose])[-3:]
+        return self._result(obs, pose, info["iterations"])
+
+    def _result(self, obs, pose, its):
+        med, frac, _ = self.evaluate(obs, pose)
+        lost = (not np.isfinite(med)) or med > self.cfg.lost_residual_px or frac < self.cfg.lost_fraction
+        return FrameResult(pose, med, frac, bool(lost), its)
