@@ -119,6 +119,10 @@ class FrameSource:
 
     ``read(i)`` returns frame ``i`` as uint8 ``(H, W, 3)`` BGR; iteration yields the
     frames in order; use as a context manager or call ``close()``.
+
+    Parameters: ``fps`` is used for image sequences only (videos take the
+    container's); ``forward_skip``: forward jumps up to this many frames decode
+    forward instead of seeking.
     """
 
     SEEK_CHECK_FRAME = 37
