@@ -88,19 +88,23 @@ class BackgroundModel:
 
     Parameters: n_components K (2-3), sigma_floor (grey levels), shadow_range
     (brightness factors accepted as shadow / light change), shadow_prior, fg_prior
-    (pi_fg), n_iter (EM iterations).
+    (pi_fg), n_iter (EM iterations), min_weight: a component explaining less than
+    this fraction of the plate frames is dropped (weight 0) -- so something that
+    crossed the plate in one frame, or an actor when the model is learnt from the
+    take itself, is not background.
     After ``fit``: ``means`` (K, H, W, 3) float32, ``sigmas`` (K, H, W) float32,
     ``weights`` (K, H, W) float32.
     """
 
     def __init__(self, n_components=2, sigma_floor=4.0, shadow_range=(0.4, 1.15),
-                 shadow_prior=0.5, fg_prior=0.5, n_iter=8):
+                 shadow_prior=0.5, fg_prior=0.5, n_iter=8, min_weight=0.2):
         self.n_components = int(n_components)
         self.sigma_floor = float(sigma_floor)
         self.shadow_range = (float(shadow_range[0]), float(shadow_range[1]))
         self.shadow_prior = float(shadow_prior)
         self.fg_prior = float(fg_prior)
         self.n_iter = int(n_iter)
+        self.min_weight = float(min_weight)
         self.means = self.sigmas = self.weights = None
         self._cache = None
 
@@ -132,6 +136,12 @@ class BackgroundModel:
             means[:, a:a + chunk], var[:, a:a + chunk], wts[:, a:a + chunk] = m, v, wt
         self.means = means.reshape(K, h, w, 3)
         self.sigmas = np.sqrt(var).reshape(K, h, w)
+        if K > 1 and self.min_weight > 0:
+            best = wts.argmax(0)
+            drop = wts < self.min_weight
+            drop[best, np.arange(P)] = False
+            wts[drop] = 0.0
+            wts /= wts.sum(0, keepdims=True)
         self.weights = wts.reshape(K, h, w)
         self._cache = None
         return self

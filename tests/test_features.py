@@ -109,6 +109,25 @@ def test_background_mixture_two_modes():
     assert bg2.means.shape == (2, H, W, 3) and bg2.sigmas.min() >= bg2.sigma_floor - 1e-4
 
 
+def test_background_transient_object_on_plate_is_not_background():
+    """Something in 1 of 8 plate frames (or the actor, when learning from the take)
+    is not background with the default min_weight; it is with min_weight=0."""
+    rng = np.random.default_rng(8)
+    H, W = 30, 40
+    plates = []
+    for t in range(8):
+        f = np.full((H, W, 3), 110.0) + rng.normal(0, 2, (H, W, 3))
+        if t == 3:
+            f[5:15, 5:15] = (30, 60, 220)
+        plates.append(np.clip(f, 0, 255).astype(np.uint8))
+    img = plates[0].copy()
+    img[5:15, 5:15] = (30, 60, 220)
+    p = F.BackgroundModel().fit(plates).foreground_probability(img)
+    assert p[6:14, 6:14].min() > 0.9 and p[20:, 20:].max() < 0.05
+    p0 = F.BackgroundModel(min_weight=0.0).fit(plates).foreground_probability(img)
+    assert p0[6:14, 6:14].max() < 0.5
+
+
 def test_background_errors():
     bg = F.BackgroundModel()
     with pytest.raises(MocapInputError, match="before fit"):
