@@ -54,6 +54,27 @@ class Evaluation:
     projected: list = field(default_factory=list)    #: per camera: (uv (C,2,N,2), visible (C,2,N))
 
 
+def visible_rim_samples(R, o, body, cam, n):
+    """Rim samples of every cone in ``cam`` and their visibility.
+
+    R (C,3,3), o (C,3) cone frames in world.  Returns (Rims, P (C*2*n, 3) world points,
+    vis (C*2*n,) bool: the rim exists, the point is in front of the camera and no other
+    cone hides it).
+    """
+    rim = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, cam.center, n=n)
+    P = rim.P.reshape(-1, 3)
+    C = len(body)
+    own = np.repeat(np.arange(C), 2 * n)
+    valid = np.repeat(rim.valid.reshape(-1), n)
+    front = cam.to_camera(P)[:, 2] > 0.05
+    cand = valid & front
+    hidden = np.zeros(len(P), bool)
+    if cand.any():
+        hidden[cand] = rm.segment_occluded(cam.center, P[cand], R, o, body.a, body.b,
+                                           body.k, body.h, own=own[cand])
+    return rim, P, cand & ~hidden
+
+
 class ChamferCost:
     """Residuals and Jacobian of the contour distance for one frame."""
 
@@ -82,21 +103,11 @@ class ChamferCost:
         twists = kin.segment_twists(body.seg) if jac else None
         C = len(body)
         N = cfg.n_samples
-        own = np.repeat(np.arange(C), 2 * N)
         rs, Js = [], []
         ev = Evaluation(r=None)
         for ci, ob in enumerate(self.obs):
             cam = ob.cam
-            rim = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, cam.center, n=N)
-            P = rim.P.reshape(-1, 3)
-            valid = np.repeat(rim.valid.reshape(-1), N)
-            front = cam.to_camera(P)[:, 2] > 0.05
-            cand = valid & front
-            hidden = np.zeros(len(P), bool)
-            if cand.any():
-                hidden[cand] = rm.segment_occluded(cam.center, P[cand], R, o, body.a, body.b,
-                                                   body.k, body.h, own=own[cand])
-            vis = cand & ~hidden
+            rim, P, vis = visible_rim_samples(R, o, body, cam, N)
             idx = np.nonzero(vis)[0]
             uv_all = np.full((len(P), 2), np.nan)
             if jac:

@@ -211,6 +211,8 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "init_joint_rms_m": state.init_rms_m,
         "segment_lengths_m": {k: float(v) for k, v in state.skel.lengths.items()},
         "body": state.body.to_dict(),
+        "dof_names": list(sk.DOF_NAMES[:6]) + list(sk.DOF_NAMES[6:]),
+        "pose_vectors": [[float(v) for v in p.as_vector()] for p in state.poses],
         "cpu_count": os.cpu_count(),
     }
     if extra_report:

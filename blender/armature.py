@@ -1,0 +1,262 @@
+"""The cone model as a Blender armature, and bulk keying of tracked poses (bpy side).
+
+Bones follow the kinematic chain one to one (``core.skeleton.SEGMENTS``), named with
+H-Anim joint names (``l_shoulder`` is the upper-arm bone, rotating at the shoulder);
+the twist frames of the gimbal split are visible bones named ``<joint>_twist``.
+
+Axes.  A chain frame has z along the segment; a Blender bone has Y along the bone.
+Bone axes are (X_b, Y_b, Z_b) = (x, z, -y) of the chain frame, so a chain joint
+rotation ``Rx(a) Ry(b) Rz(c)`` is the bone's Euler rotation in mode ``'YZX'`` with
+``rotation_euler = (a, c, -b)``: every DOF is exactly one F-curve channel, and the
+channels a joint does not have stay at zero.  The root uses the same mode plus a
+location.
+
+Cones: one mesh object per primitive, parented to its bone (``BONE`` parenting), with
+the cone's sizes stored as custom properties on the bone (``mocap_a`` ...), so they
+survive save / load and can be edited in the panel.
+
+Keying writes whole F-curves at once (``keyframe_points.add`` + ``foreach_set``),
+never one ``keyframe_insert`` per channel per frame.  Works with the legacy
+``action.fcurves`` (4.2, 4.3) and with layered actions / channel bags (4.4+, 5.x).
+"""
+import math
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..core import skeleton as sk
+
+ARMATURE_NAME = "Mocap Body"
+#: chain frame -> bone axes (columns: bone X, Y, Z expressed in chain-frame coordinates)
+P_BONE = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+
+
+def bone_name(i):
+    name, _, _, joint = sk.SEGMENTS[i]
+    if joint is None:                       # twist frame of the gimbal split
+        return sk.SEGMENTS[sk.PARENTS[i]][3] + "_twist"
+    return "HumanoidRoot" if i == 0 else joint
+
+
+BONE_NAMES = tuple(bone_name(i) for i in range(sk.N_SEG))
+
+
+def _mat4(R, t):
+    M = np.eye(4)
+    M[:3, :3] = R
+    M[:3, 3] = t
+    return Matrix(M.tolist())
+
+
+def rest_root_height(skel):
+    return skel.lengths["thigh"] + skel.lengths["shin"] + skel.lengths["ankle_height"]
+
+
+def build_armature(scene, skel, body, name=ARMATURE_NAME, replace=False, collection=None):
+    """Create the armature (and cone meshes) for ``skel`` / ``body``; returns the object.
+
+    An existing object called ``name`` is never overwritten unless ``replace``; a new
+    unique name is used instead.
+    """
+    if name in bpy.data.objects and not replace:
+        base, k = name, 1
+        while f"{base}.{k:03d}" in bpy.data.objects:
+            k += 1
+        name = f"{base}.{k:03d}"
+    elif name in bpy.data.objects and replace:
+        remove_armature(bpy.data.objects[name])
+    arm = bpy.data.armatures.new(name)
+    obj = bpy.data.objects.new(name, arm)
+    coll = collection or scene.collection
+    coll.objects.link(obj)
+    h0 = rest_root_height(skel)
+    view_layer = bpy.context.view_layer
+    prev_active = view_layer.objects.active
+    view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    ebs = []
+    for i in range(sk.N_SEG):
+        eb = arm.edit_bones.new(BONE_NAMES[i])
+        length = max(skel.seg_length[i], 0.04)
+        W = skel.rest_W[i]
+        o = skel.rest_origins[i] + np.array([0, 0, h0])
+        Rb = W @ P_BONE
+        eb.head = o.tolist()
+        eb.tail = (o + Rb[:, 1] * length).tolist()
+        eb.matrix = _mat4(Rb, o)
+        eb.length = length
+        if sk.PARENTS[i] >= 0:
+            eb.parent = ebs[sk.PARENTS[i]]
+        eb.use_connect = False
+        ebs.append(eb)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    view_layer.objects.active = prev_active
+    for pb in obj.pose.bones:
+        pb.rotation_mode = "YZX"
+    obj["mocap_body"] = True
+    store_body(obj, body)
+    build_cones(obj, skel, body)
+    return obj
+
+
+def store_body(obj, body):
+    """Cone sizes as custom properties on the bones (survive save / load)."""
+    for c, nm in enumerate(body.names):
+        b = obj.data.bones[BONE_NAMES[body.seg[c]]]
+        props = dict(b.get("mocap_cones", {}))
+        props[nm] = {"a": float(body.a[c]), "b": float(body.b[c]), "taper": float(body.taper[c]),
+                     "h": float(body.h[c]), "offset": [float(v) for v in body.offset[c]]}
+        b["mocap_cones"] = props
+
+
+def cone_mesh(name, a, b, taper, h, n=24):
+    me = bpy.data.meshes.new(name)
+    th = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    bot = np.stack([a * np.cos(th), b * np.sin(th), np.zeros(n)], 1)
+    top = np.stack([a * taper * np.cos(th), b * taper * np.sin(th), np.full(n, h)], 1)
+    verts = np.concatenate([bot, top]).tolist()
+    faces = [(k, (k + 1) % n, n + (k + 1) % n, n + k) for k in range(n)]
+    faces += [tuple(range(n - 1, -1, -1)), tuple(range(n, 2 * n))]
+    me.from_pydata(verts, [], faces)
+    me.update()
+    return me
+
+
+def build_cones(obj, skel, body):
+    """One mesh per cone, parented to its bone, placed in the bone's frame."""
+    coll = obj.users_collection[0]
+    for c, nm in enumerate(body.names):
+        si = int(body.seg[c])
+        me = cone_mesh(f"{obj.name}.{nm}", float(body.a[c]), float(body.b[c]),
+                       float(body.taper[c]), float(body.h[c]))
+        co = bpy.data.objects.new(f"{obj.name}.{nm}", me)
+        coll.objects.link(co)
+        co.parent = obj
+        co.parent_type = "BONE"
+        co.parent_bone = BONE_NAMES[si]
+        # BONE parenting places the child at the bone's tail; express the cone frame
+        # (chain frame of the segment, offset) in the bone's tail frame.
+        length = obj.data.bones[BONE_NAMES[si]].length
+        to_chain = np.eye(4)
+        to_chain[:3, :3] = P_BONE.T
+        to_chain[:3, 3] = P_BONE.T @ (np.asarray(body.offset[c]) - np.array([0, 0, length]))
+        co.matrix_parent_inverse = Matrix.Identity(4)
+        co.matrix_basis = Matrix(to_chain.tolist())
+        co.display_type = "WIRE"
+        co.hide_render = True
+        co["mocap_cone"] = nm
+
+
+def remove_armature(obj):
+    for ch in list(obj.children):
+        me = ch.data
+        bpy.data.objects.remove(ch)
+        if me is not None and me.users == 0:
+            bpy.data.meshes.remove(me)
+    arm = obj.data
+    bpy.data.objects.remove(obj)
+    if arm.users == 0:
+        bpy.data.armatures.remove(arm)
+
+
+def pose_channels(skel, poses):
+    """Per-bone Euler channels for a list of Pose.
+
+    Returns dict bone name -> (F, 3) Euler 'YZX' values, and the root location (F, 3)
+    in the root bone's rest frame.  Root Euler angles are made continuous.
+    """
+    F = len(poses)
+    eul = {n: np.zeros((F, 3)) for n in BONE_NAMES}
+    loc = np.zeros((F, 3))
+    h0 = rest_root_height(skel)
+    prev = None
+    for f, p in enumerate(poses):
+        k = 0
+        for i in range(1, sk.N_SEG):
+            for ax in sk.SEGMENTS[i][2]:
+                a = p.angles[k]
+                col = {"x": 0, "y": 2, "z": 1}[ax]
+                eul[BONE_NAMES[i]][f, col] = -a if ax == "y" else a
+                k += 1
+        Rb = P_BONE.T @ p.root_R @ P_BONE
+        loc[f] = P_BONE.T @ (p.root_t - np.array([0, 0, h0]))
+        e = _euler_yzx(Rb, prev)
+        eul[BONE_NAMES[0]][f] = e
+        prev = e
+    return eul, loc
+
+
+def _euler_yzx(M, prev=None):
+    """Blender 'YZX' Euler (x, y, z) of M = Rx(x) Rz(z) Ry(y), closest to ``prev``."""
+    # M = Rx Rz Ry:  M[1,0]... use the standard decomposition
+    z = math.asin(max(-1.0, min(1.0, -M[0, 1])))
+    x = math.atan2(M[2, 1], M[1, 1])
+    y = math.atan2(M[0, 2], M[0, 0])
+    cands = [np.array([x, y, z]), np.array([x + math.pi, y + math.pi, math.pi - z])]
+    if prev is None:
+        return cands[0]
+    best = None
+    for c in cands:
+        c = c + 2 * math.pi * np.round((prev - c) / (2 * math.pi))
+        if best is None or np.abs(c - prev).sum() < np.abs(best - prev).sum():
+            best = c
+    return best
+
+
+def _channelbag_fcurves(action, obj):
+    """The F-curve collection to write into, for legacy and layered actions."""
+    if hasattr(action, "layers") and hasattr(action, "slots") and bpy.app.version >= (4, 4, 0):
+        slot = obj.animation_data.action_slot
+        if slot is None:
+            slot = action.slots.new(id_type="OBJECT", name=obj.name)
+            obj.animation_data.action_slot = slot
+        from bpy_extras import anim_utils
+        return anim_utils.action_ensure_channelbag_for_slot(action, slot).fcurves
+    return action.fcurves
+
+
+def new_action(obj, name):
+    """A new action assigned to ``obj`` (the previous one is kept, never overwritten)."""
+    act = bpy.data.actions.new(name)
+    act.use_fake_user = True
+    if obj.animation_data is None:
+        obj.animation_data_create()
+    obj.animation_data.action = act
+    return act
+
+
+def write_curve(fcurves, data_path, index, frames, values, group=None):
+    fc = fcurves.new(data_path, index=index, action_group=group or "")
+    fc.keyframe_points.add(len(frames))
+    co = np.empty(2 * len(frames), dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    fc.keyframe_points.foreach_set("co", co)
+    fc.keyframe_points.foreach_set("interpolation", [1] * len(frames))   # LINEAR
+    fc.update()
+    return fc
+
+
+def key_poses(obj, skel, frames, poses, residuals=None, action_name=None, scene_frames=None):
+    """Key the armature on scene frames ``scene_frames`` (default: ``frames``) in a new action.
+
+    ``residuals`` (F,) are keyed on the custom property ``mocap_residual`` of the object so
+    they can be plotted in the Graph Editor.  Returns the action.
+    """
+    sf = np.asarray(scene_frames if scene_frames is not None else frames, dtype=float)
+    act = new_action(obj, action_name or f"{obj.name} track")
+    fcs = _channelbag_fcurves(act, obj)
+    eul, loc = pose_channels(skel, poses)
+    root = BONE_NAMES[0]
+    for i in range(3):
+        write_curve(fcs, f'pose.bones["{root}"].location', i, sf, loc[:, i], root)
+    for n in BONE_NAMES:
+        dofs = [0, 1, 2] if n == root else sorted({"x": 0, "y": 2, "z": 1}[a]
+                                                  for a in sk.SEGMENTS[BONE_NAMES.index(n)][2])
+        for i in dofs:
+            write_curve(fcs, f'pose.bones["{n}"].rotation_euler', i, sf, eul[n][:, i], n)
+    if residuals is not None:
+        obj["mocap_residual"] = float(residuals[0])
+        write_curve(fcs, '["mocap_residual"]', 0, sf, np.asarray(residuals, float), "Mocap")
+    return act

@@ -1,0 +1,107 @@
+"""The visual report: projected model contours over the footage, error plots, an HTML page.
+
+Drawn with OpenCV only (no plotting library): PNG images plus one ``report.html`` that
+shows them, so a person looks at pictures rather than reading numbers.
+"""
+import html
+import json
+import os
+
+import cv2
+import numpy as np
+
+from . import skeleton as sk
+from .cost import visible_rim_samples
+from .fileio import atomic_path, atomic_write_text
+
+GREEN, GREY, RED, BLUE = (60, 220, 60), (150, 150, 150), (40, 40, 230), (230, 120, 30)
+
+
+def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None):
+    """Draw the pose's projected rims on a copy of ``img`` (BGR): visible green, hidden grey;
+    joints (J,3) estimated in blue, ground truth (J,3) in red when given."""
+    out = img.copy()
+    kin = sk.forward_kinematics(skel, pose)
+    R, o = body.world_frames(kin)
+    rim, P, vis = visible_rim_samples(R, o, body, cam, n)
+    front = cam.to_camera(P)[:, 2] > 0.05
+    uv = np.full((len(P), 2), np.nan)
+    uv[front] = cam.project(P[front])
+    uv = uv.reshape(len(body), 2, n, 2)
+    vis = vis.reshape(len(body), 2, n)
+    ok = np.repeat(rim.valid[..., None], n, axis=2) & front.reshape(len(body), 2, n)
+    for c in range(len(body)):
+        for r in range(2):
+            for i in range(n - 1):
+                if ok[c, r, i] and ok[c, r, i + 1]:
+                    col = GREEN if vis[c, r, i] and vis[c, r, i + 1] else GREY
+                    p0 = tuple(np.round(uv[c, r, i]).astype(int))
+                    p1 = tuple(np.round(uv[c, r, i + 1]).astype(int))
+                    cv2.line(out, p0, p1, col, 2 if col == GREEN else 1, cv2.LINE_AA)
+    for pts, col in ((gt, RED), (joints, BLUE)):
+        if pts is None:
+            continue
+        pts = np.asarray(pts, float)
+        good = np.isfinite(pts).all(1) & (cam.to_camera(np.nan_to_num(pts))[:, 2] > 0)
+        for p in cam.project(pts[good]):
+            cv2.circle(out, tuple(np.round(p).astype(int)), 4, col, -1, cv2.LINE_AA)
+    return out
+
+
+def plot_series(series, labels, size=(900, 320), title="", ylabel="", colors=None, marks=()):
+    """A line plot as a BGR image.  series: list of (F,) arrays; marks: x positions to flag."""
+    w, h = size
+    img = np.full((h, w, 3), 255, np.uint8)
+    L, R, T, B = 60, 20, 30, 40
+    colors = colors or [BLUE, RED, GREEN, (0, 0, 0)]
+    allv = np.concatenate([np.asarray(s, float)[np.isfinite(s)] for s in series if len(s)] or [np.zeros(1)])
+    ymax = float(np.percentile(allv, 99)) * 1.15 if allv.size else 1.0
+    ymax = ymax if ymax > 0 else 1.0
+    n = max(len(s) for s in series)
+    X = lambda i: int(L + (w - L - R) * i / max(n - 1, 1))  # noqa: E731
+    Y = lambda v: int(h - B - (h - T - B) * min(v, ymax) / ymax)  # noqa: E731
+    for k in range(6):
+        v = ymax * k / 5
+        cv2.line(img, (L, Y(v)), (w - R, Y(v)), (230, 230, 230), 1)
+        cv2.putText(img, f"{v:.1f}", (5, Y(v) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (80, 80, 80), 1)
+    for m in marks:
+        cv2.line(img, (X(m), T), (X(m), h - B), (200, 200, 255), 3)
+    for s, col, lab in zip(series, colors, labels):
+        s = np.asarray(s, float)
+        pts = [(X(i), Y(v)) for i, v in enumerate(s) if np.isfinite(v)]
+        for p0, p1 in zip(pts[:-1], pts[1:]):
+            cv2.line(img, p0, p1, col, 2, cv2.LINE_AA)
+    for k, (col, lab) in enumerate(zip(colors, labels)):
+        cv2.putText(img, lab, (L + 10 + 220 * k, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, col, 1, cv2.LINE_AA)
+    cv2.putText(img, title, (L, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, ylabel, (5, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def write_png(path, img):
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(tmp if tmp.endswith(".png") else tmp + ".png", img):
+            raise OSError(f"cannot write {path}")
+        if not tmp.endswith(".png"):
+            os.replace(tmp + ".png", tmp)
+
+
+def write_html(path, title, figures, table):
+    """figures: list of (caption, relative png path); table: dict of figures to print."""
+    rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_fmt(v))}</td></tr>"
+                   for k, v in table.items())
+    figs = "".join(f'<figure><img src="{html.escape(p)}" style="max-width:100%"><figcaption>'
+                   f"{html.escape(c)}</figcaption></figure>" for c, p in figures)
+    doc = (f"<!doctype html><meta charset=utf-8><title>{html.escape(title)}</title>"
+           f"<style>body{{font-family:sans-serif;max-width:1300px;margin:auto}}"
+           f"th{{text-align:left;padding-right:2em}}figure{{margin:1em 0}}</style>"
+           f"<h1>{html.escape(title)}</h1><table>{rows}</table>{figs}")
+    atomic_write_text(path, doc)
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)[:300]
+    return str(v)

@@ -1,0 +1,131 @@
+"""Track a take headless and write take.blend, take.bvh, take.trc and report.json.
+
+``cli.py track --calib FILE --video PATH [--video PATH ...] [--plate PATH ...]
+[--frames A:B] [--init-joints FILE | --init auto] [--model 17|24] --out DIR``
+
+Videos (and plates) are in the order of the cameras in the calibration file, or given
+as ``NAME=PATH`` with the camera's name.  Frames are 0-based video frame indices,
+``A:B`` half-open.  Everything is checked before anything is written; the outputs are
+written into a temporary folder and moved into DIR at the end, so a failure leaves no
+half-written output (and an existing DIR's other files untouched).
+"""
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+from ..core.calib_io import load_calibration
+from ..core.errors import FootageError, MocapInputError
+from ..core.pipeline import load_init_joints, track_frames, write_take_outputs
+from ..core.tracker import TrackerConfig
+from ..core.video import open_footage, parse_frame_range
+
+HELP = "track a take (calibration + videos) and write .blend, BVH, TRC and a report"
+NEEDS_ADDON = True
+
+
+def add_arguments(p):
+    p.add_argument("--calib", required=True, action="append", metavar="FILE",
+                   help="calibration (Pose2Sim/anipose TOML, EasyMocap yml pair: give both, Qualisys .qca.txt)")
+    p.add_argument("--video", action="append", required=True, metavar="[NAME=]PATH",
+                   help="footage per camera, in calibration order or NAME=PATH")
+    p.add_argument("--plate", action="append", default=None, metavar="[NAME=]PATH",
+                   help="empty-room plate per camera (optional; else the background is learnt from the take)")
+    p.add_argument("--frames", default=None, metavar="A:B", help="0-based half-open frame range")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--init-joints", metavar="FILE", help='JSON {"frame": 0, "units": "m", "joints": {...}}')
+    g.add_argument("--init", choices=("auto",), help="automatic initialisation")
+    p.add_argument("--model", type=int, choices=(17, 24), default=17, help="body model (primitives)")
+    p.add_argument("--units", choices=("auto", "m", "mm"), default="auto")
+    p.add_argument("--no-blend", action="store_true", help="skip writing take.blend")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--quiet", action="store_true")
+
+
+def _footage_arg(values, cameras, what):
+    if values is None:
+        return None
+    named = [v for v in values if "=" in v and not os.path.exists(v)]
+    if named and len(named) != len(values):
+        raise MocapInputError(f"--{what}: give all as NAME=PATH or none")
+    if named:
+        d = {}
+        names = [c.name for c in cameras]
+        for v in values:
+            k, path = v.split("=", 1)
+            if k not in names:
+                raise FootageError(f"--{what} {v}: no camera named {k!r} in the calibration ({', '.join(names)})")
+            d[k] = path
+        missing = [n for n in names if n not in d]
+        if missing:
+            raise FootageError(f"--{what}: no footage for camera(s) {', '.join(missing)}")
+        return [d[n] for n in names]
+    if len(values) != len(cameras):
+        raise FootageError(f"--{what}: {len(values)} given for {len(cameras)} cameras "
+                           f"({', '.join(c.name for c in cameras)})")
+    return list(values)
+
+
+def run(args):
+    calib = args.calib
+    if len(calib) > 2:
+        raise MocapInputError("--calib: one file, or two for an EasyMocap intri/extri pair")
+    cameras = load_calibration(calib[0], extra=calib[1] if len(calib) > 1 else None, units=args.units)
+    videos = _footage_arg(args.video, cameras, "video")
+    sources = open_footage(videos, cameras)
+    # sizes unknown in the calibration (EasyMocap) come from the footage
+    cameras = [c if c.size is not None else c.with_size(s.size) for c, s in zip(cameras, sources)]
+    plates = None
+    if args.plate:
+        pl = _footage_arg(args.plate, cameras, "plate")
+        from ..core.video import FrameSource
+        plates = []
+        for cam, path in zip(cameras, pl):
+            try:
+                src = FrameSource(path)
+            except MocapInputError as e:
+                raise FootageError(f"plate for camera {cam.name}: {e}") from e
+            if src.size != cam.size:
+                raise FootageError(f"plate {path} for camera {cam.name} is {src.size[0]}x{src.size[1]}, "
+                                   f"the camera is {cam.size[0]}x{cam.size[1]}")
+            plates.append(src)
+    frames = parse_frame_range(args.frames, sources[0].frame_count)
+    if args.init == "auto":
+        raise MocapInputError("--init auto is not available yet: give --init-joints FILE "
+                              "(joint centres of the first frame)")
+    _, joints = load_init_joints(args.init_joints, cameras)
+    fps = sources[0].fps or 30.0
+
+    out = os.path.abspath(args.out)
+    parent = os.path.dirname(out)
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".track-", dir=parent)
+    try:
+        t0 = time.perf_counter()
+        state = None
+        for state, fi, res, _ in track_frames(cameras, sources, frames, joints, plates=plates,
+                                              model=args.model, config=TrackerConfig()):
+            if not args.quiet:
+                flag = " LOST" if res.lost else ""
+                print(f"frame {fi}: residual {res.residual_px:.2f} px, {res.seconds:.2f} s{flag}",
+                      flush=True)
+        wall = time.perf_counter() - t0
+        report = write_take_outputs(state, tmp, fps, cameras, cameras[0].size,
+                                    extra_report={"wall_seconds": wall,
+                                                  "calibration": os.path.abspath(calib[0]),
+                                                  "videos": [os.path.abspath(v) for v in videos]})
+        if not args.no_blend:
+            from ..blender.scene import write_take_blend
+            write_take_blend(os.path.join(tmp, "take.blend"), cameras, videos, state, fps)
+        os.makedirs(out, exist_ok=True)
+        for name in os.listdir(tmp):
+            os.replace(os.path.join(tmp, name), os.path.join(out, name))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for s in sources:
+            s.close()
+    print(f"tracked {report['frames']} frames from {len(cameras)} cameras in {report['seconds_total']:.1f} s "
+          f"({report['seconds_per_frame']:.2f} s/frame), lost: {report['lost'] or 'none'}")
+    print(f"wrote {out}/take.blend, take.bvh, take.trc, report.json", file=sys.stdout)
+    return 0
