@@ -1,0 +1,78 @@
+"""Mocap > Rehearse: render a synthetic studio take through the scene's rig cameras.
+
+Thin: reads the rig (``blender.cameras.read_rig``) and calls ``studio.take.make_take``, which
+builds the actor, room and lights in a scene of its own (the user's scene is left untouched),
+renders each camera with Cycles and writes the take folder.  Blocking; progress is shown
+with ``wm.progress_*``.
+"""
+import os
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..core.errors import MocapInputError
+
+_MOTIONS = (("arms", "Arms", "arm raises, a wave, an arm brushing the torso"),
+            ("walk", "Walk", "3-4 steps forward"),
+            ("kick", "Kick", "a fast front kick and a 90 degree turn"))
+
+
+def _rig_cameras(scene):
+    from ..blender.cameras import DEFAULT_COLLECTION, find_rig_objects, read_rig
+    settings = getattr(scene, "mocap", None)
+    coll = getattr(settings, "rig_collection", "") or DEFAULT_COLLECTION
+    objs = find_rig_objects(scene, coll)
+    if not objs:
+        objs = sorted((o for o in scene.objects if o.type == "CAMERA"), key=lambda o: o.name)
+    if not objs:
+        raise MocapInputError(f"scene {scene.name!r} has no camera to rehearse with")
+    return read_rig(objs, scene=scene)
+
+
+class MOCAP_OT_rehearse(bpy.types.Operator):
+    """Render a synthetic take (actor, motion, room) through the scene's cameras, with ground truth"""
+
+    bl_idname = "mocap.rehearse"
+    bl_label = "Rehearse (Studio Take)"
+    bl_options = {"REGISTER"}
+
+    directory: StringProperty(name="Folder", subtype="DIR_PATH", description="take folder to write")
+    motion: EnumProperty(name="Motion", items=_MOTIONS, default="arms")
+    frames: IntProperty(name="Frames", default=48, min=3, max=2000)
+    fps: FloatProperty(name="FPS", default=30.0, min=1.0, max=240.0)
+    seed: IntProperty(name="Seed", default=0, min=0)
+    samples: IntProperty(name="Samples", default=0, min=0, max=4096, description="0 = studio default")
+    height: FloatProperty(name="Actor Height", default=1.75, min=1.0, max=2.3, unit="LENGTH")
+    girth: FloatProperty(name="Girth", default=1.0, min=0.6, max=1.6)
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from ..studio.actor import ActorParams
+        from ..studio.take import make_take
+        if not self.directory:
+            self.report({"ERROR"}, "choose a folder for the take")
+            return {"CANCELLED"}
+        wm = context.window_manager
+        try:
+            cams = _rig_cameras(context.scene)
+            wm.progress_begin(0, 100)
+            try:
+                s = make_take(os.path.abspath(bpy.path.abspath(self.directory)), motion=self.motion,
+                              frames=self.frames, fps=self.fps, seed=self.seed,
+                              actor=ActorParams(height=self.height, girth=self.girth, seed=self.seed),
+                              rig=cams, samples=self.samples or None,
+                              progress=lambda f, m: wm.progress_update(int(100 * f)))
+            finally:
+                wm.progress_end()
+        except MocapInputError as ex:
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"take written to {s['out_dir']} ({len(s['cameras'])} cameras, "
+                              f"{s['frames']} frames, {s['seconds']['total']:.0f} s)")
+        return {"FINISHED"}
+
+
+CLASSES = (MOCAP_OT_rehearse,)

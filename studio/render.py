@@ -1,0 +1,155 @@
+"""Cycles settings and per-camera video renders of the studio (bpy).
+
+Each camera is rendered as one animation straight to an H.264 mp4 (Blender's FFMPEG writer),
+with Cycles on the CPU tuned for speed: few samples with adaptive sampling, 3 light bounces,
+OpenImageDenoise.  A little of the raw path-tracing noise is mixed back after denoising
+(``grain``, compositor) so the frames keep a sensor-like noise that changes every frame
+(animated seed) yet is reproducible from the seed.
+"""
+import glob
+import os
+import shutil
+import tempfile
+
+import bpy
+
+from ..core.fileio import atomic_path
+
+DEFAULT_SAMPLES = 2
+
+
+def _compositor_tree(scene):
+    """The scene's compositing node tree (Blender 4.x ``scene.node_tree``; 5.x node group)."""
+    if hasattr(scene, "compositing_node_group"):           # Blender 5.0+
+        tree = scene.compositing_node_group
+        if tree is None:
+            tree = bpy.data.node_groups.new("studio_compositor", "CompositorNodeTree")
+            scene.compositing_node_group = tree
+        return tree, True
+    scene.use_nodes = True
+    return scene.node_tree, False
+
+
+def _setup_grain(scene, grain):
+    """Compositor: Render Layers -> Denoise (albedo + normal) -> mix ``grain`` of the raw image back."""
+    tree, v5 = _compositor_tree(scene)
+    tree.nodes.clear()
+    rl = tree.nodes.new("CompositorNodeRLayers")
+    rl.scene = scene
+    dn = tree.nodes.new("CompositorNodeDenoise")
+    dn.prefilter = "FAST"
+    if hasattr(dn, "quality"):
+        dn.quality = "FAST"
+    tree.links.new(rl.outputs["Image"], dn.inputs["Image"])
+    tree.links.new(rl.outputs["Denoising Normal"], dn.inputs["Normal"])
+    tree.links.new(rl.outputs["Denoising Albedo"], dn.inputs["Albedo"])
+    mix = tree.nodes.new("CompositorNodeMixRGB")
+    mix.inputs[0].default_value = float(grain)
+    tree.links.new(dn.outputs["Image"], mix.inputs[1])
+    tree.links.new(rl.outputs["Image"], mix.inputs[2])
+    if v5:
+        out = tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+        go = tree.nodes.new("NodeGroupOutput")
+        tree.links.new(mix.outputs[0], go.inputs[0])
+        del out
+    else:
+        comp = tree.nodes.new("CompositorNodeComposite")
+        tree.links.new(mix.outputs[0], comp.inputs["Image"])
+    scene.render.use_compositing = True
+
+
+def configure(scene, resolution=(800, 600), fps=30, samples=None, seed=0, grain=0.1, threads=0):
+    """Set Cycles (CPU) and output settings on ``scene``.  Returns a dict of the settings used.
+
+    resolution : (width, height) pixels; fps : frames per second (non-integer via fps_base);
+    samples : max samples per pixel (adaptive); grain : fraction of the raw (noisy) render mixed
+    back after denoising (0 = fully denoised); threads : 0 = all cores.
+    """
+    samples = int(samples or DEFAULT_SAMPLES)
+    r = scene.render
+    r.engine = "CYCLES"
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = samples
+    c.use_adaptive_sampling = True
+    c.adaptive_threshold = 0.05
+    c.adaptive_min_samples = 0
+    c.max_bounces = 2
+    c.diffuse_bounces = 1
+    c.glossy_bounces = 1
+    c.transmission_bounces = 0
+    c.volume_bounces = 0
+    c.transparent_max_bounces = 2
+    c.caustics_reflective = False
+    c.caustics_refractive = False
+    c.sample_clamp_indirect = 5.0
+    c.seed = int(seed)
+    c.use_animated_seed = True
+    c.pixel_filter_type = "BLACKMAN_HARRIS"
+    c.filter_width = 1.5
+    c.use_denoising = False
+    vl = scene.view_layers[0]
+    grain = float(grain)
+    use_grain = grain > 0
+    if use_grain:
+        vl.cycles.denoising_store_passes = True
+        _setup_grain(scene, grain)
+    else:
+        c.use_denoising = True
+        c.denoiser = "OPENIMAGEDENOISE"
+        c.denoising_input_passes = "RGB_ALBEDO_NORMAL"
+        c.denoising_prefilter = "FAST"
+        if hasattr(c, "denoising_quality"):
+            c.denoising_quality = "FAST"
+    r.threads_mode = "FIXED" if threads else "AUTO"
+    if threads:
+        r.threads = int(threads)
+    r.use_persistent_data = True
+    r.resolution_x, r.resolution_y = int(resolution[0]), int(resolution[1])
+    r.resolution_percentage = 100
+    r.pixel_aspect_x = r.pixel_aspect_y = 1.0
+    r.use_border = False
+    r.film_transparent = False
+    r.use_motion_blur = False
+    f = float(fps)
+    r.fps = max(1, int(round(f)))
+    r.fps_base = r.fps / f
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    r.image_settings.file_format = "FFMPEG"
+    r.ffmpeg.format = "MPEG4"
+    r.ffmpeg.codec = "H264"
+    r.ffmpeg.constant_rate_factor = "HIGH"
+    r.ffmpeg.ffmpeg_preset = "GOOD"
+    r.ffmpeg.gopsize = 12
+    r.ffmpeg.use_max_b_frames = True
+    r.ffmpeg.max_b_frames = 0
+    r.ffmpeg.audio_codec = "NONE"
+    return {"engine": "CYCLES", "device": "CPU", "samples": samples, "adaptive_threshold": 0.05,
+            "max_bounces": 2, "denoiser": "OPENIMAGEDENOISE", "grain": grain,
+            "pixel_filter": "BLACKMAN_HARRIS 1.5px", "persistent_data": True,
+            "codec": "H264 mp4 (crf HIGH, gop 12, no B-frames)", "view_transform": "Standard"}
+
+
+def render_video(scene, cam_obj, path, frame_start, frame_end):
+    """Render frames ``frame_start..frame_end`` (inclusive) of ``scene`` seen by ``cam_obj`` to
+    the mp4 ``path`` (written atomically).  Video frame 0 is scene frame ``frame_start``."""
+    from ..blender.cameras import use_camera
+    use_camera(scene, cam_obj)
+    scene.frame_start, scene.frame_end, scene.frame_step = int(frame_start), int(frame_end), 1
+    tmpdir = tempfile.mkdtemp(prefix=".render_", dir=os.path.dirname(os.path.abspath(path)))
+    try:
+        scene.render.filepath = os.path.join(tmpdir, "v_")
+        scene.render.use_file_extension = True
+        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+            bpy.ops.render.render(animation=True, scene=scene.name)
+        out = glob.glob(os.path.join(tmpdir, "v_*"))
+        if len(out) != 1:
+            raise RuntimeError(f"render of camera {cam_obj.name}: expected one video in {tmpdir}, got {out}")
+        with atomic_path(path) as tmp:
+            shutil.move(out[0], tmp)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    return path

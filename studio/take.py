@@ -1,0 +1,284 @@
+"""Make a take: actor + motion + room + cameras -> videos, plates, calibration and ground truth.
+
+Folder layout written by :func:`make_take` (the contract the rest of the project relies on)::
+
+    DIR/calib.toml             Pose2Sim TOML of the cameras, named cam01.. in order, zero distortion
+    DIR/videos/camNN.mp4       one H.264 mp4 per camera, same frame count + fps (video frame i = motion frame i)
+    DIR/plates/camNN.mp4       empty-room plate per camera (5 frames, same cameras + lighting, no actor)
+    DIR/gt/joints.trc          world joint centres per frame, metres, TRC_JOINTS, frame numbers 1..N
+    DIR/gt/angles.json         pose-bone local rotations (Euler XYZ, degrees) per frame + root location
+    DIR/gt/init_joints.json    {"frame": 0, "units": "m", "joints": {name: [x, y, z]}} at frame 0
+    DIR/take.json              metadata (motion, frames, fps, resolution, cameras, seed, actor, render, timing)
+
+Everything is built in a dedicated scene (the user's scenes are left alone) and removed afterwards.
+"""
+import contextlib
+import json
+import os
+import time
+
+import numpy as np
+
+import bpy
+
+from ..core.camera import Camera, look_at_rotation
+from ..core.errors import MocapInputError
+from ..core.fileio import atomic_write_text
+from ..core.joints import TRC_JOINTS
+from ..core.trc import write_trc
+from .actor import BONE_PARENTS, ActorParams, build_actor, joint_positions
+from .motions import MOTIONS, keyframe_motion
+from .render import configure, render_video
+from .room import build_room
+
+PLATE_FRAMES = 5
+RIG_COLLECTION = "Mocap Rig"
+
+
+@contextlib.contextmanager
+def scene_context(scene):
+    """Make ``scene`` the context scene (window scene in the UI, a context override headless)."""
+    win = bpy.context.window
+    if win is not None:
+        old = win.scene
+        win.scene = scene
+        try:
+            with bpy.context.temp_override(window=win, scene=scene, view_layer=scene.view_layers[0]):
+                yield
+        finally:
+            win.scene = old
+    else:
+        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+            yield
+
+
+def capture_points(joints, pad=0.22):
+    """Points the cameras must see: every joint of every frame padded by ``pad`` metres in the
+    six axis directions, the head top and the floor under the feet.  joints: (F, J, 3) -> (M, 3)."""
+    P = np.asarray(joints, float).reshape(-1, 3)
+    offs = np.vstack([np.eye(3) * pad, -np.eye(3) * pad, [[0, 0, 0]]])
+    Q = (P[:, None, :] + offs[None]).reshape(-1, 3)
+    Q[:, 2] = np.maximum(Q[:, 2], 0.0)
+    sk = np.asarray(joints)[:, TRC_JOINTS.index("skullbase")]
+    return np.vstack([Q, sk + [0, 0, 0.3]])
+
+
+def generate_rig(n_cameras, resolution, points, target, seed=0, radius=4.6, heights=(1.5, 2.5), margin=0.88):
+    """``n_cameras`` cameras on a ring of ``radius`` m around ``target`` (3,), at seeded heights in
+    ``heights`` m, looking at ``target`` (the actor's chest), with seeded jitter; the focal length of
+    each is the largest that keeps every point of ``points`` (M, 3) inside ``margin`` of the image
+    half-size.  Zero distortion, centred principal point, square pixels.  Returns list[Camera]."""
+    if not 1 <= int(n_cameras) <= 12:
+        raise MocapInputError(f"studio: number of cameras must be 1..12, got {n_cameras}")
+    W, H = int(resolution[0]), int(resolution[1])
+    rng = np.random.RandomState(int(seed) + 31)
+    target = np.asarray(target, float)
+    a0 = rng.uniform(0, 2 * np.pi / n_cameras)
+    cams = []
+    for i in range(int(n_cameras)):
+        a = a0 + 2 * np.pi * i / n_cameras + rng.uniform(-0.1, 0.1)
+        r = radius + rng.uniform(-0.3, 0.3)
+        eye = np.array([target[0] + r * np.cos(a), target[1] + r * np.sin(a), rng.uniform(*heights)])
+        look = target + rng.uniform(-0.05, 0.05, 3)
+        R = look_at_rotation(eye, look)
+        Xc = (np.asarray(points) - eye) @ R.T
+        x, y = np.abs(Xc[:, 0] / Xc[:, 2]).max(), np.abs(Xc[:, 1] / Xc[:, 2]).max()
+        f = margin * min((W / 2) / x, (H / 2) / y)
+        cams.append(Camera.look_at(f"cam{i + 1:02d}", eye, look, (W, H), f))
+    return cams
+
+
+def _resolve_rig(rig, resolution):
+    """rig: None, a calibration path, a list of Camera, or a bpy Scene (its rig cameras)."""
+    from ..core.calib_io import load_calibration
+    if rig is None:
+        return None
+    if isinstance(rig, (str, os.PathLike)):
+        cams = load_calibration(os.fspath(rig), image_size=tuple(resolution))
+    elif isinstance(rig, bpy.types.Scene):
+        from ..blender.cameras import read_rig
+        cams = read_rig(rig)
+    else:
+        cams = list(rig)
+    if not cams:
+        raise MocapInputError(f"studio: the rig {rig!r} has no camera")
+    out = []
+    for i, c in enumerate(cams):
+        size = c.size if c.size is not None else tuple(resolution)
+        out.append((c.name, Camera(name=f"cam{i + 1:02d}", K=c.K.copy(), dist=np.zeros(5), R=c.R.copy(),
+                                   t=c.t.copy(), size=tuple(int(v) for v in size))))
+    return out
+
+
+def _remove_scene(scene):
+    colls = list(scene.collection.children_recursive)
+    objs = set(scene.collection.all_objects)
+    datas = []
+    for ob in objs:
+        if ob.data is not None:
+            datas.append(ob.data)
+        bpy.data.objects.remove(ob, do_unlink=True)
+    kinds = ((bpy.types.Mesh, bpy.data.meshes), (bpy.types.Armature, bpy.data.armatures),
+             (bpy.types.Camera, bpy.data.cameras), (bpy.types.Light, bpy.data.lights))
+    for d in datas:
+        for typ, coll in kinds:
+            if isinstance(d, typ):
+                if d.users == 0:
+                    coll.remove(d)
+                break
+    for c in colls:
+        bpy.data.collections.remove(c)
+    world = scene.world
+    bpy.data.scenes.remove(scene)
+    if world is not None and world.users == 0:
+        bpy.data.worlds.remove(world)
+    for m in list(bpy.data.materials):
+        if m.users == 0 and m.name.startswith("studio_"):
+            bpy.data.materials.remove(m)
+    for a in list(bpy.data.actions):
+        if a.users == 0 and a.name.startswith("studio_"):
+            bpy.data.actions.remove(a)
+
+
+def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames=48, fps=30, seed=0,
+              actor=None, rig=None, samples=None, grain=0.1, plate_frames=PLATE_FRAMES, progress=None,
+              keep_scene=False):
+    """Render a synthetic multi-camera take with exact ground truth into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : folder (created); see the module doc for its layout.
+    motion : one of ``MOTIONS`` ("arms", "walk", "kick").
+    n_cameras : cameras generated when ``rig`` is None (ring of ~4.6 m, heights 1.5-2.5 m).
+    resolution : (width, height) pixels of generated cameras (and of rig cameras without a size).
+    frames, fps : motion length (video frame i = motion frame i, i = 0..frames-1) and rate.
+    seed : everything random (clothing, room, camera jitter, Cycles noise) derives from it.
+    actor : :class:`ActorParams` (its own ``seed`` is replaced by ``seed`` when left at 0).
+    rig : None, a calibration file path, a list of core.camera.Camera, or a bpy Scene whose rig
+          cameras are used.  Cameras are renamed cam01.. in order; distortion is dropped (the
+          renders are ideal pinhole images and calib.toml says so).
+    samples : Cycles max samples (default render.DEFAULT_SAMPLES); grain: raw noise mixed back.
+    progress : optional callable(fraction in [0, 1], message).
+
+    Returns the summary dict also written as ``take.json``.
+    """
+    from ..blender.cameras import read_rig, sync_rig
+    from ..core.calib_io import save_toml
+    t0 = time.time()
+    if motion not in MOTIONS:
+        raise MocapInputError(f"studio: unknown motion {motion!r}; choose one of {sorted(MOTIONS)}")
+    frames, fps = int(frames), float(fps)
+    if frames < 3:
+        raise MocapInputError(f"studio: need at least 3 frames, got {frames}")
+    if not fps > 0:
+        raise MocapInputError(f"studio: fps must be positive, got {fps}")
+    W, H = int(resolution[0]), int(resolution[1])
+    if W < 16 or H < 16:
+        raise MocapInputError(f"studio: resolution {W}x{H} too small")
+    p = ActorParams(**(actor.as_dict() if actor is not None else {}))
+    if p.seed == 0:
+        p.seed = int(seed)
+    given = _resolve_rig(rig, (W, H))
+    progress = progress or (lambda f, m: None)
+    out_dir = os.fspath(out_dir)
+    for sub in ("videos", "plates", "gt"):
+        os.makedirs(os.path.join(out_dir, sub), exist_ok=True)
+
+    scene = bpy.data.scenes.new("Studio Take")
+    try:
+        with scene_context(scene):
+            progress(0.0, "building actor")
+            actor_coll = bpy.data.collections.new("Studio Actor")
+            scene.collection.children.link(actor_coll)
+            built = build_actor(p, actor_coll)
+            rig_obj = built["rig"]
+            keys = keyframe_motion(rig_obj, motion, frames, fps)
+            if rig_obj.animation_data and rig_obj.animation_data.action:
+                rig_obj.animation_data.action.name = "studio_" + motion
+
+            # ground truth from the evaluated scene
+            J = np.zeros((frames, len(TRC_JOINTS), 3))
+            angles = {pb.name: [] for pb in rig_obj.pose.bones}
+            root_loc, root_head = [], []
+            for f in range(frames):
+                scene.frame_set(f)
+                dg = bpy.context.evaluated_depsgraph_get()
+                ev = rig_obj.evaluated_get(dg)
+                jp = joint_positions(ev)
+                J[f] = [jp[n] for n in TRC_JOINTS]
+                for pb in ev.pose.bones:
+                    angles[pb.name].append([round(float(np.degrees(v)), 6) for v in pb.rotation_euler])
+                hp = ev.pose.bones["hips"]
+                root_loc.append([round(float(v), 7) for v in hp.location])
+                M = np.array(ev.matrix_world)
+                root_head.append([round(float(v), 7) for v in M[:3, :3] @ np.array(hp.head) + M[:3, 3]])
+
+            # cameras
+            chest = 0.5 * (
+                J[0, TRC_JOINTS.index("vc7")] + J[0, TRC_JOINTS.index("sacroiliac")])
+            mid = 0.5 * (J[:, :, :2].reshape(-1, 2).min(0) + J[:, :, :2].reshape(-1, 2).max(0))
+            target = np.array([mid[0], mid[1], chest[2] + 0.1])
+            if given is None:
+                cams = generate_rig(n_cameras, (W, H), capture_points(J), target, seed=seed)
+                original = [c.name for c in cams]
+            else:
+                original = [o for o, _ in given]
+                cams = [c for _, c in given]
+            objs = sync_rig(scene, cams, RIG_COLLECTION)
+            cams = read_rig(objs, scene=scene)          # what Blender renders, read back
+            save_toml(cams, os.path.join(out_dir, "calib.toml"))
+
+            # room, clutter kept out of the cameras' view of the actor
+            flat = J[:, :, :2].reshape(-1, 2)
+            cap_r = float(np.linalg.norm(flat - mid, axis=1).max()) + 0.35
+            room = build_room(seed, [c.center for c in cams], cap_r, (mid[0], mid[1], 0.0))
+
+            settings = configure(scene, cams[0].size, fps, samples=samples, seed=seed, grain=grain)
+            n = len(objs)
+            timing = {}
+            for i, ob in enumerate(objs):
+                progress(0.05 + 0.8 * i / n, f"rendering {cams[i].name}")
+                t1 = time.time()
+                render_video(scene, ob, os.path.join(out_dir, "videos", f"{cams[i].name}.mp4"), 0, frames - 1)
+                timing[cams[i].name] = time.time() - t1
+            for ob in built["meshes"] + [rig_obj]:
+                ob.hide_render = True
+            t_plate = time.time()
+            for i, ob in enumerate(objs):
+                progress(0.85 + 0.14 * i / n, f"rendering plate {cams[i].name}")
+                render_video(scene, ob, os.path.join(out_dir, "plates", f"{cams[i].name}.mp4"), 0,
+                             int(plate_frames) - 1)
+            t_plate = time.time() - t_plate
+    finally:
+        if not keep_scene:
+            _remove_scene(scene)
+
+    # ground-truth files
+    gt = os.path.join(out_dir, "gt")
+    write_trc(os.path.join(gt, "joints.trc"), TRC_JOINTS, J, fps, first_frame=1)
+    atomic_write_text(os.path.join(gt, "angles.json"), json.dumps({
+        "rotation_mode": "XYZ", "units": "deg", "space": "pose-bone local (relative to rest)",
+        "frames": frames, "fps": fps, "bones": angles,
+        "root": {"bone": "hips", "location": root_loc, "head_world": root_head,
+                 "location_space": "pose-bone local (metres)"},
+        "parents": dict(BONE_PARENTS),
+    }, indent=1))
+    atomic_write_text(os.path.join(gt, "init_joints.json"), json.dumps({
+        "frame": 0, "units": "m", "joints": {n: [float(v) for v in J[0, j]] for j, n in enumerate(TRC_JOINTS)},
+    }, indent=1))
+    total_render = sum(timing.values())
+    summary = {
+        "motion": motion, "frames": frames, "fps": fps, "resolution": [int(cams[0].size[0]), int(cams[0].size[1])],
+        "cameras": [c.name for c in cams], "camera_sources": original,
+        "rig": ("generated" if given is None else (os.fspath(rig) if isinstance(rig, (str, os.PathLike)) else "given")),
+        "seed": int(seed), "actor": dict(p.as_dict(), stature=built["stature"], look=built["look"]),
+        "keyframes": keys, "room": room, "render": settings,
+        "blender_version": bpy.app.version_string,
+        "seconds": {"total": round(time.time() - t0, 3), "render_per_camera": {k: round(v, 3) for k, v in timing.items()},
+                    "render_per_frame": round(total_render / max(1, frames * len(cams)), 4),
+                    "plates": round(t_plate, 3)},
+        "out_dir": os.path.abspath(out_dir),
+    }
+    atomic_write_text(os.path.join(out_dir, "take.json"), json.dumps(summary, indent=1))
+    progress(1.0, "done")
+    return summary
