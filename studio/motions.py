@@ -107,7 +107,7 @@ def motion_arms(rest, n):
     return keys
 
 
-def motion_walk(rest, n, steps=3.5, step_length=0.62):
+def motion_walk(rest, n, steps=3.0, step_length=0.58):
     """A straight walk along +Y, centred on the capture centre: legs cross in side views, arms
     swing close to the body.  ``steps`` steps over the take after a short start from the A-pose."""
     keys = []

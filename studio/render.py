@@ -153,3 +153,45 @@ def render_video(scene, cam_obj, path, frame_start, frame_end):
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
     return path
+
+
+def render_actor_mask(scene, cam_obj, frame, actor_objects, samples=1):
+    """Exact silhouette of ``actor_objects`` at ``frame`` seen by ``cam_obj``: every other
+    renderable object is hidden and the film made transparent; returns bool (H, W) (alpha > 0.5).
+    The scene's settings are restored afterwards."""
+    import numpy as np
+    from ..blender.cameras import use_camera
+    keep = set(actor_objects)
+    hidden = [o for o in scene.objects if o not in keep and o.type != "CAMERA" and not o.hide_render]
+    r, c = scene.render, scene.cycles
+    saved = (r.film_transparent, r.image_settings.file_format, r.image_settings.color_mode, r.filepath,
+             r.use_compositing, c.samples, c.use_denoising, scene.frame_current, scene.camera)
+    tmpdir = tempfile.mkdtemp(prefix="studio_mask_")
+    try:
+        for o in hidden:
+            o.hide_render = True
+        use_camera(scene, cam_obj)
+        r.film_transparent = True
+        r.use_compositing = False
+        c.samples, c.use_denoising = int(samples), False
+        r.image_settings.file_format = "PNG"
+        r.image_settings.color_mode = "RGBA"
+        r.filepath = os.path.join(tmpdir, "mask.png")
+        scene.frame_set(int(frame))
+        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+        img = bpy.data.images.load(r.filepath)
+        try:
+            w, h = img.size
+            px = np.empty(w * h * 4, np.float32)
+            img.pixels.foreach_get(px)
+        finally:
+            bpy.data.images.remove(img)
+        return px.reshape(h, w, 4)[::-1, :, 3] > 0.5      # Blender rows are bottom-up
+    finally:
+        for o in hidden:
+            o.hide_render = False
+        (r.film_transparent, r.image_settings.file_format, r.image_settings.color_mode, r.filepath,
+         r.use_compositing, c.samples, c.use_denoising, frame_cur, scene.camera) = saved
+        scene.frame_set(frame_cur)
+        shutil.rmtree(tmpdir, ignore_errors=True)

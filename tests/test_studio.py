@@ -1,0 +1,240 @@
+"""The rehearsal studio: calibration == Blender cameras, GT inside the silhouettes, reproducibility.
+
+Tiny takes (2 cameras, 160x120, 3 frames, 1 sample) so the whole file stays well under a minute.
+"""
+import argparse
+import json
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+cv2 = pytest.importorskip("cv2")
+
+from markerless_mocap.core.calib_io import load_calibration  # noqa: E402
+from markerless_mocap.core.errors import MocapInputError  # noqa: E402
+from markerless_mocap.core.joints import TRC_JOINTS  # noqa: E402
+from markerless_mocap.core.trc import read_trc  # noqa: E402
+from markerless_mocap.studio import actor as A  # noqa: E402
+from markerless_mocap.studio import motions as M  # noqa: E402
+from markerless_mocap.studio import take as T  # noqa: E402
+
+TINY = dict(n_cameras=2, resolution=(160, 120), frames=3, fps=30, samples=1)
+
+
+def _frames(path):
+    cap = cv2.VideoCapture(path)
+    out = []
+    while True:
+        ok, im = cap.read()
+        if not ok:
+            break
+        out.append(im)
+    fps = cap.get(cv2.CAP_PROP_FPS)
+    cap.release()
+    return out, fps
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    """A tiny take whose Blender scene is kept for the camera comparison."""
+    d = str(tmp_path_factory.mktemp("take_a"))
+    s = T.make_take(d, motion="arms", seed=0, keep_scene=True, **TINY)
+    scene = bpy.data.scenes["Studio Take"]
+    yield d, s, scene
+    T._remove_scene(scene)
+
+
+def test_layout_and_metadata(take):
+    d, s, _ = take
+    for rel in ("calib.toml", "take.json", "gt/joints.trc", "gt/angles.json", "gt/init_joints.json",
+                "videos/cam01.mp4", "videos/cam02.mp4", "plates/cam01.mp4", "plates/cam02.mp4"):
+        assert os.path.isfile(os.path.join(d, rel)), rel
+    with open(os.path.join(d, "take.json")) as f:
+        meta = json.load(f)
+    assert meta["cameras"] == ["cam01", "cam02"] and meta["frames"] == 3 and meta["resolution"] == [160, 120]
+    assert meta["blender_version"] == bpy.app.version_string and meta["seconds"]["total"] > 0
+    for c in meta["cameras"]:
+        vid, fps = _frames(os.path.join(d, "videos", c + ".mp4"))
+        plate, _ = _frames(os.path.join(d, "plates", c + ".mp4"))
+        assert len(vid) == 3 and len(plate) == 5 and abs(fps - 30) < 1e-3
+        assert vid[0].shape == (120, 160, 3)
+    trc = read_trc(os.path.join(d, "gt", "joints.trc"))
+    assert trc["names"] == list(TRC_JOINTS) and list(trc["frames"]) == [1, 2, 3]
+    P = trc["positions"]
+    n = {k: i for i, k in enumerate(TRC_JOINTS)}
+    np.testing.assert_allclose(P[:, n["sacroiliac"]], 0.5 * (P[:, n["l_hip"]] + P[:, n["r_hip"]]), atol=2e-6)
+    with open(os.path.join(d, "gt", "init_joints.json")) as f:
+        init = json.load(f)
+    assert init["frame"] == 0 and init["units"] == "m" and set(init["joints"]) == set(TRC_JOINTS)
+    np.testing.assert_allclose([init["joints"][k] for k in TRC_JOINTS], P[0], atol=1e-5)
+    with open(os.path.join(d, "gt", "angles.json")) as f:
+        ang = json.load(f)
+    assert all(len(v) == 3 and len(v[0]) == 3 for v in ang["bones"].values())
+    assert len(ang["root"]["location"]) == 3
+    # the actor's left is -X at rest (facing +Y), feet on the floor, stature ~ 1.75 m
+    assert P[0, n["l_hip"], 0] < 0 < P[0, n["r_hip"], 0]
+    assert 0.03 < P[0, n["l_ankle"], 2] < 0.12 and abs(meta["actor"]["stature"] - 1.75) < 0.02
+
+
+def test_toml_matches_blender_cameras(take):
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+    d, _, scene = take
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    objs = {o.data.get("mocap_name"): o for o in scene.objects if o.type == "CAMERA"}
+    rng = np.random.RandomState(3)
+    X = rng.uniform([-1, -1, 0], [1, 1, 2], (50, 3))
+    for c in cams:
+        assert not np.any(c.dist)
+        uv, _ = cv2.projectPoints(X, c.rvec, c.t, c.K, c.dist)
+        uv = uv.reshape(-1, 2)
+        W, H = c.size
+        ob = objs[c.name]
+        scene.render.resolution_x, scene.render.resolution_y = W, H
+        b = np.array([world_to_camera_view(scene, ob, Vector(p))[:2] for p in X])
+        ub = np.c_[b[:, 0] * W - 0.5, (1 - b[:, 1]) * H - 0.5]
+        assert np.abs(ub - uv).max() < 0.1, (c.name, np.abs(ub - uv).max())
+
+
+def test_gt_joints_inside_silhouettes(take):
+    """GT joints project inside the actor's exact silhouette (alpha of a render of the actor
+    alone through the same Blender camera) in every view and frame; the plate is the same view
+    without the actor (background matches away from the actor, differs on it)."""
+    from markerless_mocap.studio.render import render_actor_mask
+    d, _, scene = take
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    P = read_trc(os.path.join(d, "gt", "joints.trc"))["positions"]
+    objs = {o.data.get("mocap_name"): o for o in scene.objects if o.type == "CAMERA"}
+    actor = list(bpy.data.collections["Studio Actor"].all_objects)
+    for ob in actor:
+        ob.hide_render = False                   # make_take hid them for the plates
+    for c in cams:
+        vid, _ = _frames(os.path.join(d, "videos", c.name + ".mp4"))
+        plate, _ = _frames(os.path.join(d, "plates", c.name + ".mp4"))
+        bg = np.median(np.stack(plate).astype(np.float32), 0)
+        for f, im in enumerate(vid):
+            mask = render_actor_mask(scene, objs[c.name], f, actor)
+            assert mask.shape == (c.size[1], c.size[0]) and 0.005 < mask.mean() < 0.3
+            sil = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            uv = c.project(P[f])
+            iu, iv = np.round(uv).astype(int).T
+            assert np.all((iu >= 0) & (iu < c.size[0]) & (iv >= 0) & (iv < c.size[1]))
+            inside = sil[iv, iu]
+            assert inside.all(), (c.name, f, [TRC_JOINTS[j] for j in np.flatnonzero(~inside)])
+            # a point 1.5 m to the camera's right of the actor, at chest height, is outside
+            far = c.project((np.r_[P[f, 0, :2], 1.5] + 1.5 * c.R[0])[None])[0]
+            fu, fv = np.round(far).astype(int)
+            assert not sil[min(max(fv, 0), c.size[1] - 1), min(max(fu, 0), c.size[0] - 1)]
+            diff = np.abs(im.astype(np.float32) - bg).max(2)
+            away = cv2.dilate(mask.astype(np.uint8), np.ones((25, 25), np.uint8)) == 0
+            assert np.median(diff[away]) < 6 and diff[mask].mean() > 3 * np.median(diff[away]) + 10
+
+
+def _tiny_cli_take(out, seed):
+    from markerless_mocap.headless import studio as H
+    p = argparse.ArgumentParser()
+    H.add_arguments(p)
+    args = p.parse_args(["--motion", "arms", "--cameras", "2", "--resolution", "160x120", "--frames", "3",
+                         "--seed", str(seed), "--samples", "1", "--out", out])
+    assert H.run(args) == 0
+
+
+def test_same_seed_same_take_other_seed_other_texture(take, tmp_path):
+    d, _, _ = take
+    same, other = str(tmp_path / "same"), str(tmp_path / "other")
+    _tiny_cli_take(same, 0)
+    for rel in ("gt/joints.trc", "gt/angles.json", "gt/init_joints.json", "calib.toml"):
+        with open(os.path.join(d, rel)) as f1, open(os.path.join(same, rel)) as f2:
+            assert f1.read() == f2.read(), rel
+    a, _ = _frames(os.path.join(d, "videos", "cam01.mp4"))
+    b, _ = _frames(os.path.join(same, "videos", "cam01.mp4"))
+    assert np.abs(np.stack(a).astype(float) - np.stack(b)).mean() < 1.5
+    _tiny_cli_take(other, 1)
+    with open(os.path.join(d, "take.json")) as f1, open(os.path.join(other, "take.json")) as f2:
+        la, lb = json.load(f1)["actor"]["look"], json.load(f2)["actor"]["look"]
+    assert la != lb
+    c, _ = _frames(os.path.join(other, "videos", "cam01.mp4"))
+    assert np.abs(np.stack(a).astype(float) - np.stack(c)).mean() > 5.0
+
+
+@pytest.fixture()
+def scene():
+    sc = bpy.data.scenes.new("studio test")
+    with T.scene_context(sc):
+        yield sc
+    T._remove_scene(sc)
+
+
+def test_actor_rig_weights_and_proportions(scene):
+    b = A.build_actor(A.ActorParams(height=1.9, leg_scale=1.1, seed=4))
+    body, rig = b["meshes"][0], b["rig"]
+    assert body.modifiers[-1].type == "ARMATURE" and body.parent == rig
+    # automatic weights: one group per deforming bone, every vertex weighted
+    assert len(body.vertex_groups) == len(A.BONE_PARENTS)
+    w = np.zeros(len(body.data.vertices))
+    for v in body.data.vertices:
+        w[v.index] = sum(g.weight for g in v.groups)
+    assert (w > 1e-6).all()
+    assert b["stature"] > 1.9  # leg_scale > 1 makes the actor taller than ``height``
+    J = A.joint_positions(rig)
+    assert abs(J["l_hip"][2] - (0.045 * 1.9 + (0.51 - 0.045) * 1.9 * 1.1)) < 1e-4
+    # bending the left elbow moves the skinned forearm vertices
+    dg = bpy.context.evaluated_depsgraph_get()
+    before = np.array([v.co for v in body.evaluated_get(dg).data.vertices])
+    rig.pose.bones["forearm.L"].rotation_euler = (1.2, 0, 0)
+    bpy.context.view_layer.update()
+    dg = bpy.context.evaluated_depsgraph_get()
+    after = np.array([v.co for v in body.evaluated_get(dg).data.vertices])
+    moved = np.linalg.norm(after - before, axis=1) > 0.02
+    assert 0.02 < moved.mean() < 0.3
+    assert np.all(before[moved, 0] < -0.2)   # only the left (-X) arm moved
+
+
+@pytest.mark.parametrize("motion", sorted(M.MOTIONS))
+def test_motions_feet_on_floor_and_range(scene, motion):
+    b = A.build_actor(A.ActorParams())
+    rig = b["rig"]
+    rest = A.joint_positions(rig)
+    rest = np.array([rest[k] for k in TRC_JOINTS])
+    M.keyframe_motion(rig, motion, 48, 30)
+    J = []
+    for f in range(48):
+        scene.frame_set(f)
+        jp = A.joint_positions(rig)
+        J.append([jp[k] for k in TRC_JOINTS])
+    J = np.array(J)
+    n = {k: i for i, k in enumerate(TRC_JOINTS)}
+    ank = J[:, [n["l_ankle"], n["r_ankle"]], 2]
+    assert ank.min() > 0.03 and (ank.min(1) < 0.1).all()          # one foot near the floor always
+    # bone lengths are preserved (rigid segments) and motion is smooth
+    for a, c in (("l_hip", "l_knee"), ("r_knee", "r_ankle"), ("l_shoulder", "l_elbow"), ("r_elbow", "r_wrist")):
+        L = np.linalg.norm(J[:, n[a]] - J[:, n[c]], axis=1)
+        assert np.ptp(L) < 1e-4
+    speed = np.linalg.norm(np.diff(J, axis=0), axis=2).max()
+    accel = np.linalg.norm(np.diff(J, 2, axis=0), axis=2).max()
+    # m / frame, m / frame^2 at 30 fps (the kick is fast: foot ~7.5 m/s, ~150 m/s^2)
+    assert speed < 0.3 and accel < (0.2 if motion == "kick" else 0.12)
+    np.testing.assert_allclose(J[0] - J[0, 0], rest - rest[0], atol=1e-5)   # starts from the A-pose
+    assert np.abs(J[0, 0] - rest[0])[2] < 1e-5
+    if motion == "walk":
+        assert J[-1, n["sacroiliac"], 1] - J[0, n["sacroiliac"], 1] > 1.5
+        # legs cross in a side view: the ankles swap their order along Y
+        dy = J[:, n["l_ankle"], 1] - J[:, n["r_ankle"], 1]
+        assert (np.diff(np.sign(dy[np.abs(dy) > 0.05])) != 0).sum() >= 2
+    if motion == "kick":
+        hipdir = J[-1, n["l_hip"]] - J[-1, n["r_hip"]]     # right -> left hip
+        assert abs(np.degrees(np.arctan2(hipdir[1], hipdir[0])) - (-90)) < 15   # turned ~90 deg
+        assert J[:, n["r_ankle"], 2].max() > 0.7                               # the kick is high
+    if motion == "arms":
+        assert J[:, n["l_wrist"], 2].max() > J[0, n["skullbase"], 2]          # arms raised above the head
+
+
+def test_bad_input():
+    with pytest.raises(MocapInputError):
+        T.make_take("/nonexistent/x", motion="dance")
+    with pytest.raises(MocapInputError):
+        T.make_take("/nonexistent/x", frames=1)
+    with pytest.raises(MocapInputError):
+        A.ActorParams(height=5.0).validate()
