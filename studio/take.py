@@ -6,7 +6,10 @@ Folder layout written by :func:`make_take` (the contract the rest of the project
     DIR/videos/camNN.mp4       one H.264 mp4 per camera, same frame count + fps (video frame i = motion frame i)
     DIR/plates/camNN.mp4       empty-room plate per camera (5 frames, same cameras + lighting, no actor)
     DIR/gt/joints.trc          world joint centres per frame, metres, TRC_JOINTS, frame numbers 1..N
-    DIR/gt/angles.json         pose-bone local rotations (Euler XYZ, degrees) per frame + root location
+    DIR/gt/angles.json         {"bones": {bone: [[x, y, z] per frame]}, ...}: pose-bone local rotations
+                               (Euler XYZ, degrees, relative to the rest pose), "root": {"bone": "hips",
+                               "location": pose-bone local location per frame (m), "head_world": world
+                               position of the root bone's head per frame (m)}, "parents": bone -> parent
     DIR/gt/init_joints.json    {"frame": 0, "units": "m", "joints": {name: [x, y, z]}} at frame 0
     DIR/take.json              metadata (motion, frames, fps, resolution, cameras, seed, actor, render, timing)
 

@@ -132,22 +132,29 @@ def test_gt_joints_inside_silhouettes(take):
             assert np.median(diff[away]) < 6 and diff[mask].mean() > 3 * np.median(diff[away]) + 10
 
 
-def _tiny_cli_take(out, seed):
+def _tiny_cli_take(out, seed, rig=None):
     from markerless_mocap.headless import studio as H
     p = argparse.ArgumentParser()
     H.add_arguments(p)
-    args = p.parse_args(["--motion", "arms", "--cameras", "2", "--resolution", "160x120", "--frames", "3",
-                         "--seed", str(seed), "--samples", "1", "--out", out])
+    argv = ["--motion", "arms", "--cameras", "2", "--resolution", "160x120", "--frames", "3",
+            "--seed", str(seed), "--samples", "1", "--out", out]
+    args = p.parse_args(argv + (["--rig", rig] if rig else []))
     assert H.run(args) == 0
 
 
 def test_same_seed_same_take_other_seed_other_texture(take, tmp_path):
     d, _, _ = take
     same, other = str(tmp_path / "same"), str(tmp_path / "other")
-    _tiny_cli_take(same, 0)
-    for rel in ("gt/joints.trc", "gt/angles.json", "gt/init_joints.json", "calib.toml"):
+    # same seed, through the CLI, with the first take's calibration given as the rig
+    _tiny_cli_take(same, 0, rig=os.path.join(d, "calib.toml"))
+    for rel in ("gt/joints.trc", "gt/angles.json", "gt/init_joints.json"):
         with open(os.path.join(d, rel)) as f1, open(os.path.join(same, rel)) as f2:
             assert f1.read() == f2.read(), rel
+    for c1, c2 in zip(load_calibration(os.path.join(d, "calib.toml")),
+                      load_calibration(os.path.join(same, "calib.toml"))):
+        assert c1.name == c2.name and c1.size == c2.size and c1.isclose(c2, atol=1e-9)
+    with open(os.path.join(same, "take.json")) as f:
+        assert json.load(f)["rig"].endswith("calib.toml")
     a, _ = _frames(os.path.join(d, "videos", "cam01.mp4"))
     b, _ = _frames(os.path.join(same, "videos", "cam01.mp4"))
     assert np.abs(np.stack(a).astype(float) - np.stack(b)).mean() < 1.5
