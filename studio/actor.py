@@ -348,8 +348,9 @@ def _orient_to_bone(ob, head, tail, local_offset):
 def build_actor(params=None, collection=None):
     """Build the rigged actor into ``collection`` (default: the scene's master collection).
 
-    Returns dict with ``rig`` (armature object), ``meshes`` (list of mesh objects),
-    ``look`` (clothing choices), ``stature`` (top of head, metres) and ``rest`` (rest skeleton dict).
+    Returns dict with ``rig`` (armature object), ``meshes`` (list of mesh objects, the skinned
+    body first), ``look`` (clothing choices), ``stature`` (top of head, metres), ``rest`` (rest
+    skeleton dict) and ``weight_fallback_vertices`` (vertices heat weighting left unweighted).
     """
     p = params or ActorParams()
     p.validate()
@@ -425,7 +426,7 @@ def build_actor(params=None, collection=None):
         parts.append((shoe, "foot." + side))
 
     # --- skinning ---------------------------------------------------------------------------------
-    bind_automatic(body, rig)
+    fallback = bind_automatic(body, rig)
     for ob, bone in parts:
         vg = ob.vertex_groups.new(name=bone)
         vg.add(list(range(len(ob.data.vertices))), 1.0, "REPLACE")
@@ -434,7 +435,7 @@ def build_actor(params=None, collection=None):
         mod.object = rig
     top = float(head_c[2] + 0.064 * H)
     return {"rig": rig, "meshes": [body] + [ob for ob, _ in parts], "look": look,
-            "stature": top, "rest": bones}
+            "stature": top, "rest": bones, "weight_fallback_vertices": int(fallback)}
 
 
 def _translation(v):

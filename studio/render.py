@@ -93,8 +93,12 @@ def configure(scene, resolution=(800, 600), fps=30, samples=None, seed=0, grain=
     use_grain = grain > 0
     if use_grain:
         vl.cycles.denoising_store_passes = True
-        _setup_grain(scene, grain)
-    else:
+        try:
+            _setup_grain(scene, grain)
+        except (AttributeError, KeyError, RuntimeError, TypeError):   # compositor API of another version
+            use_grain, grain = False, 0.0
+            scene.render.use_compositing = False
+    if not use_grain:
         c.use_denoising = True
         c.denoiser = "OPENIMAGEDENOISE"
         c.denoising_input_passes = "RGB_ALBEDO_NORMAL"

@@ -180,6 +180,7 @@ def test_actor_rig_weights_and_proportions(scene):
     assert body.modifiers[-1].type == "ARMATURE" and body.parent == rig
     # automatic weights: one group per deforming bone, every vertex weighted
     assert len(body.vertex_groups) == len(A.BONE_PARENTS)
+    assert b["weight_fallback_vertices"] == 0       # ARMATURE_AUTO (bone heat) worked headless
     w = np.zeros(len(body.data.vertices))
     for v in body.data.vertices:
         w[v.index] = sum(g.weight for g in v.groups)
@@ -236,6 +237,25 @@ def test_motions_feet_on_floor_and_range(scene, motion):
         assert J[:, n["r_ankle"], 2].max() > 0.7                               # the kick is high
     if motion == "arms":
         assert J[:, n["l_wrist"], 2].max() > J[0, n["skullbase"], 2]          # arms raised above the head
+
+
+def test_generated_rig_sees_the_whole_capture_volume():
+    rng = np.random.RandomState(0)
+    J = rng.uniform([-0.6, -1.0, 0.05], [0.6, 1.0, 1.8], (10, len(TRC_JOINTS), 3))
+    pts = T.capture_points(J)
+    for n in (4, 6):
+        cams = T.generate_rig(n, (800, 600), pts, (0, 0, 1.2), seed=5)
+        assert [c.name for c in cams] == [f"cam{i + 1:02d}" for i in range(n)]
+        az = sorted(np.degrees(np.arctan2(c.center[1], c.center[0])) % 360 for c in cams)
+        gaps = np.diff(az + [az[0] + 360])
+        assert gaps.min() > 360 / n - 15                     # spread around the ring
+        for c in cams:
+            assert 1.5 <= c.center[2] <= 2.5 and 4.2 < np.linalg.norm(c.center[:2]) < 5.0
+            uv = c.project(pts)
+            assert c.in_front(pts).all()
+            assert (uv.min(0) > [0, 0]).all() and (uv.max(0) < [799, 599]).all()
+            # the margin is tight: some point reaches past 80 % of the half-size
+            assert (np.abs(uv - [399.5, 299.5]) / [400, 300]).max() > 0.8
 
 
 def test_bad_input():
