@@ -32,7 +32,7 @@ def _sided(fmt):
     out = {}
     for s, side in (("l", "L"), ("r", "R")):
         for src, tgt in fmt.items():
-            out[src.format(s=s)] = tuple(t.format(S=side, side="Left" if side == "L" else "Right") for t in tgt)
+            out[src.format(s=s)] = tuple(t.format(s=s, S=side, side="Left" if side == "L" else "Right") for t in tgt)
     return out
 
 
@@ -43,7 +43,7 @@ def _rigify(*names):
 RIGIFY = {
     "HumanoidRoot": _rigify("spine"),
     "vl5": _rigify("spine.001"),
-    "vt10": _rigify("spine.003", "spine.002"),
+    "vt10": _rigify("spine.002", "spine.003"),
     "vc7": _rigify("spine.004"),
     "skullbase": _rigify("spine.006", "spine.005"),
 }
@@ -67,7 +67,7 @@ def _mixamo(name):
 MIXAMO = {
     "HumanoidRoot": _mixamo("Hips"),
     "vl5": _mixamo("Spine"),
-    "vt10": _mixamo("Spine2") + _mixamo("Spine1"),
+    "vt10": _mixamo("Spine1") + _mixamo("Spine2"),
     "vc7": _mixamo("Neck"),
     "skullbase": _mixamo("Head"),
 }
@@ -155,7 +155,7 @@ def normalise_name(name):
         part = "upperarm" if key.endswith("arm") else "thigh"
     if part == "hips" and key == "hip" and side:        # "l_hip" is a thigh joint, "Hip" the pelvis
         part = "thigh"
-    if part == "clavicle" and side == "" :
+    if part == "clavicle" and side == "":
         part = None
     return part, side, index
 
@@ -166,7 +166,8 @@ def auto_map(target_bones, depth=None):
     target_bones: names in the target armature; depth: optional ``{name: depth in the
     hierarchy}`` used to order spine bones.  For each (part, side) the candidate with the
     lowest index (``upper_arm.L`` before ``upper_arm.L.001``) wins; spine bones without an
-    explicit chest: the lowest-indexed is the abdomen, the highest the chest.
+    explicit chest: the lowest-indexed is the abdomen, the second (of three or more; else the
+    last) the chest, the bones above it following it rigidly.
     """
     found = {}
     spines = []
@@ -180,9 +181,11 @@ def auto_map(target_bones, depth=None):
         if k not in found or idx < found[k][0]:
             found[k] = (idx, b)
     if spines and ("chest", "") not in found and len(spines) > 1:
+        # the chain's thorax joint (T10) is about mid-back: the second spine bone of three or
+        # more (Spine, *Spine1*, Spine2), the last of two
         spines.sort()
         found[("spine", "")] = (0, spines[0][2])
-        found[("chest", "")] = (0, spines[-1][2])
+        found[("chest", "")] = (0, spines[1][2] if len(spines) > 2 else spines[-1][2])
     out = {}
     for src, k in CANONICAL.items():
         if k in found:
