@@ -114,6 +114,7 @@ def test_gt_joints_inside_silhouettes(take):
         vid, _ = _frames(os.path.join(d, "videos", c.name + ".mp4"))
         plate, _ = _frames(os.path.join(d, "plates", c.name + ".mp4"))
         bg = np.median(np.stack(plate).astype(np.float32), 0)
+        masks, diffs = [], []
         for f, im in enumerate(vid):
             mask = render_actor_mask(scene, objs[c.name], f, actor)
             assert mask.shape == (c.size[1], c.size[0]) and 0.005 < mask.mean() < 0.3
@@ -130,6 +131,14 @@ def test_gt_joints_inside_silhouettes(take):
             diff = np.abs(im.astype(np.float32) - bg).max(2)
             away = cv2.dilate(mask.astype(np.uint8), np.ones((25, 25), np.uint8)) == 0
             assert np.median(diff[away]) < 6 and diff[mask].mean() > 3 * np.median(diff[away]) + 10
+            masks.append(mask)
+            diffs.append(diff)
+        # video frame i is motion frame i: each frame's change from the plate fits its own mask best
+        for f, diff in enumerate(diffs):
+            for g, m in enumerate(masks):
+                mine, theirs = masks[f] & ~m, m & ~masks[f]
+                if g != f and mine.sum() > 5 and theirs.sum() > 5:
+                    assert diff[mine].mean() > diff[theirs].mean() + 10, (c.name, f, g)
 
 
 def _tiny_cli_take(out, seed, rig=None):
