@@ -51,7 +51,7 @@ is bounded by the joint limits anyway.
 Built-in overlaps.  The generic 17-cone body (``make_body(Skeleton.generic(), 17)``)
 in the rest pose has the hands inside the thighs (the hands hang at x = +-0.18 m, the
 thighs reach x = +-0.17 m: about 1.4 cm of overlap with the true elliptical sections,
-~2.5 cm with the mean-radius capsules).  :meth:`CollisionModel.tolerate_overlaps`
+1.9 cm with the mean-radius capsules used here).  :meth:`CollisionModel.tolerate_overlaps`
 records such rest-pose overlaps as a per-test ``slack`` so that they are not penalised.
 
 End caps.  A capsule drawn on the full axis would have spherical caps reaching a
@@ -434,8 +434,7 @@ class CollisionModel:
         Jp = kin.point_jacobian(np.concatenate([P1[act], P2[act]]), np.concatenate([segs[:, 0], segs[:, 1]]))
         na = len(act)
         dD = np.einsum("ai,aid->ad", n, Jp[na:] - Jp[:na])       # n . (dP2 - dP1)
-        J[act] = (-w * dphi)[:, None] * dD
-        J[:, :sk.N_ROOT] = 0.0       # exactly zero anyway (both points move with the root)
+        J[act] = (-w * dphi)[:, None] * dD      # root columns vanish: n // P2 - P1
         return r, J
 
     def max_penetration(self, kin, body, non_adjacent_only=True, tolerated=True):

@@ -223,7 +223,7 @@ def test_penalty_jacobian_vs_finite_differences(model, angles):
     assert np.count_nonzero(r) >= 2
     assert np.any(r > cm.weight * cm.limit / 2) or angles.get("l_upper_arm__y", 0) < 0.3
     Jfd = fd_jacobian(lambda x: cm.residuals(sk.forward_kinematics(skel, pose, x), body)[0], x0)
-    assert np.all(J[:, :sk.N_ROOT] == 0)
+    assert np.abs(J[:, :sk.N_ROOT]).max() < 1e-9          # analytically zero
     assert np.abs(Jfd[:, :sk.N_ROOT]).max() < 1e-5
     scale = np.abs(Jfd).max()
     assert np.abs(J - Jfd).max() < 1e-5 * scale + 1e-7
