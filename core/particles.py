@@ -256,7 +256,6 @@ def backprojection_integrals(images_hsv, histograms):
     Compute once per frame, then evaluate :func:`colour_likelihood` with ``integrals=``."""
     out = []
     for img, h in zip(images_hsv, histograms):
-        bins = h.shape
         bp = cv2.calcBackProject([img], [0, 1], (np.asarray(h, np.float32) * 255.0), [0, 180, 0, 256], 1.0)
         out.append(cv2.integral(bp, sdepth=cv2.CV_64F) / 255.0)
     return out

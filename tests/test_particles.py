@@ -214,3 +214,20 @@ def test_coupling_residual_jacobian_vs_fd():
     assert np.allclose(J[:, :3], 2.0 * np.eye(3))
     # DOFs of the other arm do not move the left hand
     assert np.all(J[:, sk.DOF["r_forearm.x"]] == 0)
+
+
+def test_five_targets_track_independent_blobs():
+    rng = np.random.default_rng(10)
+    start = {"l_hand": [-0.3, 0, 0.9], "r_hand": [0.3, 0, 0.9], "l_foot": [-0.1, 0, 0.05],
+             "r_foot": [0.1, 0, 0.05], "head": [0, 0, 1.65]}
+    mt = pt.MultiTargetTracker(n=200, rng=rng)
+    assert mt.targets == pt.TARGETS
+    for t, p in start.items():
+        mt.init(t, p, 0.05)
+    vel = {t: rng.normal(size=3) * 0.5 for t in start}
+    for i in range(1, 20):
+        truth = {t: np.asarray(start[t]) + vel[t] * i / 30 for t in start}
+        est = mt.step(1 / 30, {t: blobs([truth[t]]) for t in start})
+    for t in start:
+        assert np.linalg.norm(est[t][:3] - truth[t]) < 0.03
+        assert len(mt.protos[t]) == 1
