@@ -27,13 +27,26 @@ from .features import bilinear
 @dataclass
 class CostConfig:
     n_samples: int = 8            #: samples per rim
-    n_image_points: int = 160     #: image edge points drawn per camera per iteration
+    n_image_points: int = 100     #: image edge points drawn per camera per iteration
+    n_contour_points: int = 150   #: silhouette-boundary points drawn per camera per iteration
     w_model: float = 1.0
-    w_image: float = 0.5
-    image_cap: float = 25.0       #: px: image points further than this from the model are ignored
+    w_image: float = 0.3          #: image edges (include clothing texture: weak, capped)
+    w_contour: float = 1.0        #: silhouette boundary points (reliable: strong, far cap)
+    image_cap: float = 15.0       #: px: edge points further than this from the model are ignored
+    contour_cap: float = 120.0    #: px: same for silhouette-boundary points
     image_segments: int = 3       #: straight pieces per projected rim for the image -> model distance
     w_prior: float = 2.0          #: per radian, on joint angles
     sliding: bool = True          #: use the sliding term B of the rim Jacobian
+    robust_px: float = 6.0        #: Cauchy scale of the distances (px); 0 = plain least squares
+    #: weight of the model -> image samples of cones that rigid cones model poorly
+    cone_weights: dict = field(default_factory=lambda: {
+        "l_hand": 0.3, "r_hand": 0.3, "l_foot": 0.4, "r_foot": 0.4, "head": 0.6,
+        "l_fingers": 0.2, "r_fingers": 0.2})
+    #: prior weight multipliers per segment (DOFs the images constrain weakly)
+    prior_scale: dict = field(default_factory=lambda: {
+        "abdomen": 4.0, "l_clavicle": 8.0, "r_clavicle": 8.0, "l_hand": 3.0, "r_hand": 3.0,
+        "l_foot": 3.0, "r_foot": 3.0, "l_upper_arm_twist": 2.0, "r_upper_arm_twist": 2.0,
+        "l_thigh_twist": 2.0, "r_thigh_twist": 2.0, "neck": 2.0, "head": 1.5})
 
 
 @dataclass
@@ -41,8 +54,9 @@ class CameraObs:
     """What the cost needs of one camera at one frame."""
     cam: object                   #: core.camera.Camera
     dmap: np.ndarray              #: (H, W) float32 chamfer map, px
-    edge_points: np.ndarray       #: (M, 2) image points for the image -> model term
+    edge_points: np.ndarray       #: (M, 2) image edge points for the image -> model term
     sil: np.ndarray = None        #: (H, W) bool silhouette (reports, sizing)
+    contour_points: np.ndarray = None  #: (K, 2) silhouette boundary points (image -> model term)
 
 
 @dataclass
@@ -75,6 +89,22 @@ def visible_rim_samples(R, o, body, cam, n):
     return rim, P, cand & ~hidden
 
 
+def robust(d, scale):
+    """Cauchy-robust residual of non-negative distances: r = s sqrt(log(1 + (d/s)^2)).
+
+    Returns (r, dr/dd).  r ~ d for d << s; far outliers (clothing edges, clutter,
+    poorly segmented hands) grow only logarithmically.  scale <= 0: r = d.
+    """
+    d = np.asarray(d, float)
+    if scale <= 0:
+        return d, np.ones_like(d)
+    q = (d / scale) ** 2
+    r = scale * np.sqrt(np.log1p(q))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dr = np.where(r > 1e-12, d / ((1 + q) * np.where(r > 1e-12, r, 1.0)), 1.0)
+    return r, dr
+
+
 class ChamferCost:
     """Residuals and Jacobian of the contour distance for one frame."""
 
@@ -84,16 +114,28 @@ class ChamferCost:
         self.prior = np.zeros(sk.N_DOF) if prior is None else np.asarray(prior, float)
         pm = np.ones(sk.N_DOF) if prior_weight_mask is None else np.asarray(prior_weight_mask, float)
         pm[:sk.N_ROOT] = 0.0
+        for k, (seg, _) in enumerate(sk.ANGLE_DOFS):
+            pm[sk.N_ROOT + k] *= self.cfg.prior_scale.get(sk.SEGMENT_NAMES[seg], 1.0)
+        self.cone_w = np.array([self.cfg.cone_weights.get(n, 1.0) for n in body.names])
         self.prior_w = pm * self.cfg.w_prior
         self.subsets = None
 
     def draw_subsets(self, rng):
-        """Draw the random image-point subsets (re-drawn each LM iteration)."""
+        """Draw the random image-point subsets (re-drawn each LM iteration): per camera a
+        list of (points (M, 2), weight, cap)."""
+        cfg = self.cfg
         out = []
         for ob in self.obs:
-            m = len(ob.edge_points)
-            n = min(self.cfg.n_image_points, m)
-            out.append(ob.edge_points[rng.choice(m, n, replace=False)] if n else np.zeros((0, 2)))
+            sets = []
+            for pts, n, w, cap in ((ob.edge_points, cfg.n_image_points, cfg.w_image, cfg.image_cap),
+                                   (ob.contour_points, cfg.n_contour_points, cfg.w_contour, cfg.contour_cap)):
+                if pts is None or w <= 0:
+                    continue
+                m = len(pts)
+                k = min(n, m)
+                if k:
+                    sets.append((pts[rng.choice(m, k, replace=False)], w, cap))
+            out.append(sets)
         self.subsets = out
 
     def __call__(self, pose, x, jac=True, keep_projection=False):
@@ -121,8 +163,9 @@ class ChamferCost:
             # outside the image: treat as a maximal distance with no gradient
             d = np.where(inside, d, float(ob.dmap.max()) if ob.dmap.size else 0.0)
             g[~inside] = 0.0
-            wm = cfg.w_model / np.sqrt(max(len(idx), 1))
-            rs.append(wm * d)
+            wm = cfg.w_model / np.sqrt(max(len(idx), 1)) * self.cone_w[idx // (2 * N)]
+            rd, dr = robust(d, cfg.robust_px)
+            rs.append(wm * rd)
             ev.model_dist.append(d[inside])
             ev.n_visible += int(inside.sum())
             dP = None
@@ -130,14 +173,15 @@ class ChamferCost:
                 dP_all = rm.rim_point_jacobian(rim, twists, sliding=cfg.sliding).reshape(-1, 3, sk.N_DOF)
                 dP = dP_all[idx]
                 duv = np.einsum("nij,njd->nid", Juv, dP)            # (n, 2, D)
-                Js.append(wm * np.einsum("ni,nid->nd", g, duv))
+                Js.append((wm * dr)[:, None] * np.einsum("ni,nid->nd", g, duv))
             # image -> model
-            if self.subsets is not None and len(self.subsets[ci]) and len(idx) > 1:
-                r2, J2 = self._image_to_model(self.subsets[ci], uv_all.reshape(C, 2, N, 2),
-                                              vis.reshape(C, 2, N), idx, duv if jac else None)
-                rs.append(r2)
-                if jac:
-                    Js.append(J2)
+            if self.subsets is not None and len(idx) > 1:
+                for Y, w, cap in self.subsets[ci]:
+                    r2, J2 = self._image_to_model(Y, w, cap, uv_all.reshape(C, 2, N, 2),
+                                                  vis.reshape(C, 2, N), idx, duv if jac else None)
+                    rs.append(r2)
+                    if jac:
+                        Js.append(J2)
             if keep_projection:
                 ev.projected.append((uv_all.reshape(C, 2, N, 2), vis.reshape(C, 2, N)))
         # prior
@@ -150,7 +194,7 @@ class ChamferCost:
             ev.J = np.concatenate(Js, axis=0)
         return ev
 
-    def _image_to_model(self, Y, uv, vis, idx, duv):
+    def _image_to_model(self, Y, weight, cap, uv, vis, idx, duv):
         """Distances from image points Y (M, 2) to the visible projected rim polylines."""
         cfg = self.cfg
         N = uv.shape[2]
@@ -177,9 +221,10 @@ class ChamferCost:
         m_idx = np.arange(len(Y))
         diff = w[m_idx, best] - s[m_idx, best][:, None] * e[best]
         dist = np.sqrt(np.maximum(dist2[m_idx, best], 0.0))
-        keep = dist < cfg.image_cap
-        wi = cfg.w_image / np.sqrt(max(len(Y), 1))
-        r = wi * np.where(keep, dist, 0.0)
+        keep = dist < cap
+        wi = weight / np.sqrt(max(len(Y), 1))
+        rd, dr = robust(np.where(keep, dist, 0.0), cfg.robust_px)
+        r = wi * rd
         if duv is None:
             return r, None
         # flat sample index -> row in duv
@@ -192,7 +237,7 @@ class ChamferCost:
         sb = s[m_idx, b]
         nvec = -diff / np.maximum(dist, 1e-9)[:, None]               # d dist / d q (closest point)
         dq = (1 - sb)[:, None, None] * duv[k0] + sb[:, None, None] * duv[k1]   # (M, 2, D)
-        J = wi * np.einsum("mi,mid->md", nvec, dq)
+        J = (wi * dr)[:, None] * np.einsum("mi,mid->md", nvec, dq)
         J[~keep | (dist < 1e-9)] = 0.0
         return r, J
 

@@ -103,11 +103,22 @@ class TakeResult:
     init_rms_m: float = None
 
 
+def silhouette_contour(sil, step=2):
+    """(K, 2) points (u, v) along the outer boundaries of a silhouette, every ``step`` px."""
+    import cv2
+    cs, _ = cv2.findContours(sil.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return np.zeros((0, 2))
+    pts = np.concatenate([c.reshape(-1, 2)[::step] for c in cs]).astype(float)
+    return pts
+
+
 def observe(images, cameras, bgs, pool=None):
     """Features of one frame for every camera -> list of CameraObs."""
     def one(ci):
         f = compute_features(images[ci], bgs[ci])
-        return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette)
+        return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette,
+                         silhouette_contour(f.silhouette))
     if pool is None:
         return [one(i) for i in range(len(cameras))]
     return list(pool.map(one, range(len(cameras))))
