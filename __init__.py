@@ -1,0 +1,80 @@
+"""Markerless Mocap: Blender registration only.
+
+Everything else lives in sub-packages (``core`` engine, ``blender`` bpy helpers,
+``operators``, ``panels``).  Each operator / panel module exposes a ``CLASSES`` tuple,
+registered in the order listed here; to add an operator module, import it and add it to
+``OPERATOR_MODULES``.
+"""
+import bpy
+
+from .blender import props
+from .operators import (
+    export_rig,
+    import_footage,
+    import_rig,
+    studio,
+)
+from .panels import main as main_panel
+
+# One line per operator module (each exposes ``CLASSES``).
+OPERATOR_MODULES = (
+    import_rig,
+    export_rig,
+    import_footage,
+    studio,
+)
+PANEL_MODULES = (
+    main_panel,
+)
+
+
+class MOCAP_FH_calibration(bpy.types.FileHandler):
+    """Drop a calibration file on the 3D View to import it as the camera rig."""
+
+    bl_idname = "MOCAP_FH_calibration"
+    bl_label = "Mocap camera rig"
+    bl_import_operator = "mocap.import_rig"
+    bl_file_extensions = ".toml;.yml;.yaml;.txt"
+
+    @classmethod
+    def poll_drop(cls, context):
+        area = context.area
+        return area is not None and area.type == 'VIEW_3D'
+
+
+def _menu_import(self, _context):
+    self.layout.operator(import_rig.MOCAP_OT_import_rig.bl_idname,
+                         text="Mocap Camera Rig (.toml/.yml/.txt)")
+    self.layout.operator(import_footage.MOCAP_OT_import_footage.bl_idname,
+                         text="Mocap Footage (videos / image sequences)")
+
+
+def _menu_export(self, _context):
+    self.layout.operator(export_rig.MOCAP_OT_export_rig.bl_idname,
+                         text="Mocap Camera Rig (.toml)")
+
+
+def _all_classes():
+    classes = list(props.CLASSES)
+    for mod in OPERATOR_MODULES:
+        classes.extend(mod.CLASSES)
+    for mod in PANEL_MODULES:
+        classes.extend(mod.CLASSES)
+    classes.append(MOCAP_FH_calibration)
+    return classes
+
+
+def register():
+    for cls in _all_classes():
+        bpy.utils.register_class(cls)
+    props.register_pointers()
+    bpy.types.TOPBAR_MT_file_import.append(_menu_import)
+    bpy.types.TOPBAR_MT_file_export.append(_menu_export)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(_menu_export)
+    bpy.types.TOPBAR_MT_file_import.remove(_menu_import)
+    props.unregister_pointers()
+    for cls in reversed(_all_classes()):
+        bpy.utils.unregister_class(cls)

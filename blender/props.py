@@ -1,0 +1,147 @@
+"""Scene and object settings of the add-on (bpy PropertyGroups).
+
+``scene.mocap`` (:class:`MocapSceneSettings`) holds the take-wide settings and the
+figures the panels display; ``object.mocap`` (:class:`MocapObjectSettings`) holds, on each
+rig camera, the footage bound to it (path and frame offset) so the tracker finds it.
+
+``CLASSES`` are registered in order by the add-on's ``register()``; ``POINTERS`` lists the
+``(bpy type, attribute, PropertyGroup)`` triples attached after registration.
+"""
+import bpy
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+RIG_COLLECTION = "Mocap Rig"
+
+
+def _update_frame_offset(self, _context):
+    """Keep the camera's background Movie Clip in sync with ``frame_offset``."""
+    obj = self.id_data
+    data = getattr(obj, "data", None)
+    if data is None or not hasattr(data, "background_images"):
+        return
+    for bg in data.background_images:
+        if bg.source == 'MOVIE_CLIP' and bg.clip is not None:
+            bg.clip.frame_offset = self.frame_offset
+
+
+class MocapObjectSettings(bpy.types.PropertyGroup):
+    """Per-object data.  On a rig camera: the footage bound to it."""
+
+    footage_path: StringProperty(
+        name="Footage",
+        description="Video file or image-sequence folder filmed by this camera",
+        subtype='FILE_PATH',
+        default="",
+    )
+    frame_offset: IntProperty(
+        name="Frame Offset",
+        description=("Sync offset, in frames: footage frame = scene frame - scene start "
+                     "+ offset"),
+        default=0,
+        update=_update_frame_offset,
+    )
+    footage_frames: IntProperty(
+        name="Footage Frames",
+        description="Number of frames in the bound footage (0 when unknown)",
+        default=0, min=0,
+    )
+
+
+class MocapSceneSettings(bpy.types.PropertyGroup):
+    """Take-wide settings and last figures of the pipeline (``scene.mocap``)."""
+
+    rig_collection: StringProperty(
+        name="Rig Collection",
+        description="Collection holding the calibrated rig cameras",
+        default=RIG_COLLECTION,
+    )
+    calibration_path: StringProperty(
+        name="Calibration",
+        description="Calibration file the rig was last imported from",
+        subtype='FILE_PATH',
+        default="",
+    )
+    footage_fps: FloatProperty(
+        name="Footage FPS",
+        description="Frame rate of the imported footage (0 when none)",
+        default=0.0, min=0.0,
+    )
+    footage_frames: IntProperty(
+        name="Footage Frames",
+        description="Number of frames common to all cameras' footage (0 when none)",
+        default=0, min=0,
+    )
+    model_variant: EnumProperty(
+        name="Body Model",
+        description="Number of truncated-cone primitives of the body model",
+        items=(
+            ('17', "17 primitives", "Head, trunk and limbs"),
+            ('24', "24 primitives", "Adds hands, feet and a finer trunk"),
+        ),
+        default='17',
+    )
+    frame_range_source: EnumProperty(
+        name="Frame Range",
+        description="Frames to track",
+        items=(
+            ('FOOTAGE', "Footage", "All frames of the imported footage"),
+            ('SCENE', "Scene", "The scene's start / end frames"),
+        ),
+        default='FOOTAGE',
+    )
+    body_object: PointerProperty(
+        name="Body",
+        description="Armature of the body model built for this take",
+        type=bpy.types.Object,
+    )
+    initialised: BoolProperty(
+        name="Initialised",
+        description="The body pose has been initialised on the first frame",
+        default=False,
+    )
+    last_residual: FloatProperty(
+        name="Last Residual",
+        description="RMS chamfer residual of the last tracked frame, pixels (negative: none)",
+        default=-1.0,
+    )
+    tracked_frames: IntProperty(
+        name="Tracked Frames",
+        description="Number of frames tracked in the last run",
+        default=0, min=0,
+    )
+    lost_frames: StringProperty(
+        name="Lost Frames",
+        description="Frames where tracking was lost in the last run, e.g. '12-15, 40'",
+        default="",
+    )
+
+
+CLASSES = (
+    MocapObjectSettings,
+    MocapSceneSettings,
+)
+
+POINTERS = (
+    (bpy.types.Scene, "mocap", MocapSceneSettings),
+    (bpy.types.Object, "mocap", MocapObjectSettings),
+)
+
+
+def register_pointers():
+    """Attach the PropertyGroups (call after registering ``CLASSES``)."""
+    for owner, attr, group in POINTERS:
+        setattr(owner, attr, bpy.props.PointerProperty(type=group))
+
+
+def unregister_pointers():
+    """Detach the PropertyGroups (call before unregistering ``CLASSES``)."""
+    for owner, attr, _group in POINTERS:
+        if hasattr(owner, attr):
+            delattr(owner, attr)

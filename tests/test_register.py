@@ -1,0 +1,85 @@
+"""The add-on registers and unregisters cleanly, twice in a row (bpy in background).
+
+Note: with bpy as a Python module the process deadlocks at exit if classes are left
+registered (bpy 4.5.4), so every test here leaves the add-on unregistered.
+"""
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import _pkgalias  # noqa: E402  (tests/conftest.py puts the repo on sys.path)
+
+
+def _mocap_types():
+    return sorted(n for n in dir(bpy.types) if n.startswith("MOCAP_"))
+
+
+def _menu_funcs(menu):
+    return list(getattr(menu.draw, "_draw_funcs", []))
+
+
+def test_register_unregister_twice():
+    addon = _pkgalias.load_addon()
+    # No leftovers from other tests: start clean (a previous test may have registered).
+    if hasattr(bpy.types.Scene, "mocap") and hasattr(bpy.types, "MOCAP_OT_import_rig"):
+        addon.unregister()
+    assert _mocap_types() == []
+    try:
+        _cycle(addon)
+    finally:
+        if addon.MOCAP_FH_calibration.is_registered:
+            addon.unregister()
+
+
+def _cycle(addon):
+    for _ in range(2):
+        addon.register()
+        names = _mocap_types()
+        for expected in ("MOCAP_OT_import_rig", "MOCAP_OT_export_rig", "MOCAP_OT_import_footage",
+                         "MOCAP_OT_rehearse", "MOCAP_PT_main", "MOCAP_PT_rig",
+                         "MOCAP_FH_calibration"):
+            assert expected in names
+        for cls in addon.props.CLASSES:
+            assert cls.is_registered, cls
+        # Every class of every listed module is registered.
+        for mod in addon.OPERATOR_MODULES + addon.PANEL_MODULES:
+            for cls in mod.CLASSES:
+                assert cls.is_registered, cls
+        assert hasattr(bpy.types.Scene, "mocap") and hasattr(bpy.types.Object, "mocap")
+        assert bpy.context.scene.mocap.model_variant == '17'
+        assert addon._menu_import in _menu_funcs(bpy.types.TOPBAR_MT_file_import)
+        assert addon._menu_export in _menu_funcs(bpy.types.TOPBAR_MT_file_export)
+        assert hasattr(bpy.ops.mocap, "import_rig")
+        addon.unregister()
+        assert _mocap_types() == []
+        assert not hasattr(bpy.types.Scene, "mocap")
+        assert not hasattr(bpy.types.Object, "mocap")
+        assert addon._menu_import not in _menu_funcs(bpy.types.TOPBAR_MT_file_import)
+        assert addon._menu_export not in _menu_funcs(bpy.types.TOPBAR_MT_file_export)
+        for cls in addon._all_classes():
+            assert not cls.is_registered, cls
+
+
+def test_file_handler_declares_calibration_drop():
+    addon = _pkgalias.load_addon()
+    fh = addon.MOCAP_FH_calibration
+    assert fh.bl_import_operator == "mocap.import_rig"
+    assert set(fh.bl_file_extensions.split(";")) >= {".toml", ".yml", ".txt"}
+
+    class _Area:
+        def __init__(self, t):
+            self.type = t
+
+    class _Ctx:
+        def __init__(self, area):
+            self.area = area
+    assert fh.poll_drop(_Ctx(_Area('VIEW_3D')))
+    assert not fh.poll_drop(_Ctx(_Area('IMAGE_EDITOR')))
+    assert not fh.poll_drop(_Ctx(None))
+
+
+def test_operator_modules_is_one_tuple():
+    addon = _pkgalias.load_addon()
+    assert isinstance(addon.OPERATOR_MODULES, tuple)
+    ids = [c.bl_idname for m in addon.OPERATOR_MODULES for c in m.CLASSES]
+    assert len(ids) == len(set(ids))
