@@ -3,6 +3,8 @@
 Note: with bpy as a Python module the process deadlocks at exit if classes are left
 registered (bpy 4.5.4), so every test here leaves the add-on unregistered.
 """
+import os
+
 import pytest
 
 bpy = pytest.importorskip("bpy")
@@ -83,3 +85,55 @@ def test_operator_modules_is_one_tuple():
     assert isinstance(addon.OPERATOR_MODULES, tuple)
     ids = [c.bl_idname for m in addon.OPERATOR_MODULES for c in m.CLASSES]
     assert len(ids) == len(set(ids))
+
+
+# ------------------------------------------------------------------ packaging
+def _build_tool():
+    import importlib.util
+    import os
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location(
+        "build_extension", os.path.join(root, "tools", "build_extension.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_manifest_lists_both_wheels_for_every_platform():
+    tool = _build_tool()
+    m = tool.read_manifest()
+    assert m["schema_version"] == "1.0.0" and m["id"] == "markerless_mocap"
+    assert m["type"] == "add-on" and m["blender_version_min"] == "4.2.0"
+    assert m["license"] == ["SPDX:GPL-3.0-or-later"]
+    assert "files" in m["permissions"]
+    assert sorted(m["platforms"]) == sorted(tool.PLATFORM_TAGS)
+    have = {}
+    for w in m["wheels"]:
+        assert w.startswith("./wheels/") and w.endswith(".whl")
+        assert "-cp311-cp311-" in w or "-cp37-abi3-" in w
+        project, version = tool._wheel_project(w)
+        have.setdefault(tool._wheel_platform(w), set()).add((project, version))
+    expected = {("scipy", "1.15.3"), ("opencv-contrib-python-headless", "4.11.0.86")}
+    assert have == {p: expected for p in tool.PLATFORM_TAGS}
+    stripped = tool.strip_wheels(open(os.path.join(tool.ROOT, tool.MANIFEST)).read())
+    m2 = tool.tomllib.loads(stripped)
+    assert "wheels" not in m2 and "platforms" not in m2
+    assert m2["build"] == m["build"] and m2["id"] == m["id"]
+
+
+def test_build_without_wheels_validates(tmp_path):
+    import zipfile
+    tool = _build_tool()
+    if tool.find_blender_ext() is None:
+        pytest.skip("Blender's blender_ext.py not found in the bpy package")
+    log = []
+    zips = tool.build(out_dir=str(tmp_path), no_wheels=True, log=log.append)
+    assert [os.path.basename(z) for z in zips] == ["markerless_mocap-0.1.0-nowheels.zip"]
+    assert any("Success" in line for line in log)      # `validate` output
+    names = zipfile.ZipFile(zips[0]).namelist()
+    for need in ("__init__.py", "blender_manifest.toml", "core/camera.py",
+                 "operators/import_rig.py", "panels/main.py", "blender/props.py"):
+        assert need in names
+    for name in names:
+        assert not name.startswith(("tests/", "tools/", "bench/", "docs/", ".git", "wheels/"))
+        assert name not in ("cli.py", "_pkgalias.py", "Makefile") and "__pycache__" not in name
