@@ -2,27 +2,26 @@
 
 Everything else lives in sub-packages (``core`` engine, ``blender`` bpy helpers,
 ``operators``, ``panels``).  Each operator / panel module exposes a ``CLASSES`` tuple,
-registered in the order listed here; to add an operator module, import it and add it to
-``OPERATOR_MODULES``.
+registered in the order listed here.  To add an operator module ``operators/<name>.py``,
+add its name to ``OPERATOR_NAMES`` (one line); it is imported explicitly (an ImportError is
+an error, never skipped).
 """
+import importlib
+
 import bpy
 
 from .blender import props
-from .operators import (
-    export_rig,
-    import_footage,
-    import_rig,
-    studio,
-)
 from .panels import main as main_panel
 
-# One line per operator module (each exposes ``CLASSES``).
-OPERATOR_MODULES = (
-    import_rig,
-    export_rig,
-    import_footage,
-    studio,
+# operators/<name>.py, one line each, in registration order (each exposes ``CLASSES``).
+OPERATOR_NAMES = (
+    "import_rig",
+    "export_rig",
+    "import_footage",
+    "studio",
 )
+OPERATOR_MODULES = tuple(importlib.import_module("." + name, __package__ + ".operators")
+                         for name in OPERATOR_NAMES)
 PANEL_MODULES = (
     main_panel,
 )
@@ -43,15 +42,12 @@ class MOCAP_FH_calibration(bpy.types.FileHandler):
 
 
 def _menu_import(self, _context):
-    self.layout.operator(import_rig.MOCAP_OT_import_rig.bl_idname,
-                         text="Mocap Camera Rig (.toml/.yml/.txt)")
-    self.layout.operator(import_footage.MOCAP_OT_import_footage.bl_idname,
-                         text="Mocap Footage (videos / image sequences)")
+    self.layout.operator("mocap.import_rig", text="Mocap Camera Rig (.toml/.yml/.txt)")
+    self.layout.operator("mocap.import_footage", text="Mocap Footage (videos / image sequences)")
 
 
 def _menu_export(self, _context):
-    self.layout.operator(export_rig.MOCAP_OT_export_rig.bl_idname,
-                         text="Mocap Camera Rig (.toml)")
+    self.layout.operator("mocap.export_rig", text="Mocap Camera Rig (.toml)")
 
 
 def _all_classes():

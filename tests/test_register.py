@@ -137,3 +137,21 @@ def test_build_without_wheels_validates(tmp_path):
     for name in names:
         assert not name.startswith(("tests/", "tools/", "bench/", "docs/", ".git", "wheels/"))
         assert name not in ("cli.py", "_pkgalias.py", "Makefile") and "__pycache__" not in name
+
+
+def test_menus_draw_registered_operators():
+    addon = _pkgalias.load_addon()
+    addon.register()
+    try:
+        seen = []
+
+        class _Layout:
+            def operator(self, idname, text=""):
+                assert hasattr(bpy.types, "MOCAP_OT_" + idname.split(".")[1]), idname
+                seen.append(idname)
+        menu = type("M", (), {"layout": _Layout()})()
+        addon._menu_import(menu, None)
+        addon._menu_export(menu, None)
+        assert seen == ["mocap.import_rig", "mocap.import_footage", "mocap.export_rig"]
+    finally:
+        addon.unregister()
