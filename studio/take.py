@@ -42,7 +42,9 @@ RIG_COLLECTION = "Mocap Rig"
 def scene_context(scene):
     """Make ``scene`` the context scene (window scene in the UI, a context override headless)."""
     win = bpy.context.window
-    if win is not None:
+    # setting window.scene in background mode (a window exists inside an operator call) crashes
+    # Blender later on: headless, a context override is enough
+    if win is not None and not bpy.app.background:
         old = win.scene
         win.scene = scene
         try:

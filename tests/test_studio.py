@@ -267,6 +267,41 @@ def test_generated_rig_sees_the_whole_capture_volume():
             assert (np.abs(uv - [399.5, 299.5]) / [400, 300]).max() > 0.8
 
 
+def test_rehearse_operator_uses_the_scene_cameras(tmp_path):
+    import dataclasses
+
+    from markerless_mocap.blender.cameras import sync_rig
+    from markerless_mocap.operators.studio import CLASSES
+    ours = not hasattr(bpy.types, "MOCAP_OT_rehearse")
+    if ours:
+        for cls in CLASSES:
+            bpy.utils.register_class(cls)
+    user = bpy.data.scenes.new("user scene")
+    try:
+        J = np.random.RandomState(1).uniform([-0.8, -0.8, 0.1], [0.8, 0.8, 1.6], (2, len(TRC_JOINTS), 3))
+        cams = [dataclasses.replace(c, name=n) for c, n in
+                zip(T.generate_rig(2, (96, 72), T.capture_points(J), (0, 0, 1.1), seed=2), ("left", "right"))]
+        sync_rig(user, cams)
+        n_objects, n_scenes = len(bpy.data.objects), len(bpy.data.scenes)
+        with bpy.context.temp_override(scene=user, view_layer=user.view_layers[0]):
+            res = bpy.ops.mocap.rehearse(directory=str(tmp_path), motion="walk", frames=3, samples=1, seed=3)
+        assert res == {"FINISHED"}
+        got = load_calibration(str(tmp_path / "calib.toml"))
+        assert [c.name for c in got] == ["cam01", "cam02"]
+        for a, b in zip(cams, got):
+            assert b.size == (96, 72) and np.allclose(a.K, b.K) and np.allclose(a.R, b.R) and np.allclose(a.t, b.t)
+        with open(tmp_path / "take.json") as f:
+            meta = json.load(f)
+        assert meta["camera_sources"] == ["left", "right"] and meta["motion"] == "walk"
+        assert len(_frames(str(tmp_path / "videos" / "cam02.mp4"))[0]) == 3
+        assert len(bpy.data.objects) == n_objects and len(bpy.data.scenes) == n_scenes   # cleaned up
+    finally:
+        bpy.data.scenes.remove(user)
+        if ours:
+            for cls in reversed(CLASSES):
+                bpy.utils.unregister_class(cls)
+
+
 def test_bad_input():
     with pytest.raises(MocapInputError):
         T.make_take("/nonexistent/x", motion="dance")
