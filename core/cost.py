@@ -34,6 +34,9 @@ class CostConfig:
     w_contour: float = 1.0        #: silhouette boundary points (reliable: strong, far cap)
     image_cap: float = 15.0       #: px: edge points further than this from the model are ignored
     contour_cap: float = 120.0    #: px: same for silhouette-boundary points
+    contour_robust_px: float = 25.0  #: Cauchy scale for silhouette-boundary distances (px)
+    w_outside: float = 0.5        #: model samples outside the silhouette: distance to it
+    outside_robust_px: float = 30.0
     image_segments: int = 3       #: straight pieces per projected rim for the image -> model distance
     w_prior: float = 2.0          #: per radian, on joint angles
     sliding: bool = True          #: use the sliding term B of the rim Jacobian
@@ -57,6 +60,7 @@ class CameraObs:
     edge_points: np.ndarray       #: (M, 2) image edge points for the image -> model term
     sil: np.ndarray = None        #: (H, W) bool silhouette (reports, sizing)
     contour_points: np.ndarray = None  #: (K, 2) silhouette boundary points (image -> model term)
+    outside_map: np.ndarray = None     #: (H, W) float32 distance to the silhouette (0 inside), px
 
 
 @dataclass
@@ -127,14 +131,16 @@ class ChamferCost:
         out = []
         for ob in self.obs:
             sets = []
-            for pts, n, w, cap in ((ob.edge_points, cfg.n_image_points, cfg.w_image, cfg.image_cap),
-                                   (ob.contour_points, cfg.n_contour_points, cfg.w_contour, cfg.contour_cap)):
+            for pts, n, w, cap, rob in (
+                    (ob.edge_points, cfg.n_image_points, cfg.w_image, cfg.image_cap, cfg.robust_px),
+                    (ob.contour_points, cfg.n_contour_points, cfg.w_contour, cfg.contour_cap,
+                     cfg.contour_robust_px)):
                 if pts is None or w <= 0:
                     continue
                 m = len(pts)
                 k = min(n, m)
                 if k:
-                    sets.append((pts[rng.choice(m, k, replace=False)], w, cap))
+                    sets.append((pts[rng.choice(m, k, replace=False)], w, cap, rob))
             out.append(sets)
         self.subsets = out
 
@@ -174,10 +180,20 @@ class ChamferCost:
                 dP = dP_all[idx]
                 duv = np.einsum("nij,njd->nid", Juv, dP)            # (n, 2, D)
                 Js.append((wm * dr)[:, None] * np.einsum("ni,nid->nd", g, duv))
+            # model samples outside the silhouette are pulled back into it
+            if ob.outside_map is not None and cfg.w_outside > 0 and len(idx):
+                do, go = bilinear(ob.outside_map, uv)
+                do = np.where(inside, do, 0.0)
+                go[~inside] = 0.0
+                wo = cfg.w_outside / np.sqrt(max(len(idx), 1)) * self.cone_w[idx // (2 * N)]
+                ro, dro = robust(do, cfg.outside_robust_px)
+                rs.append(wo * ro)
+                if jac:
+                    Js.append((wo * dro)[:, None] * np.einsum("ni,nid->nd", go, duv))
             # image -> model
             if self.subsets is not None and len(idx) > 1:
-                for Y, w, cap in self.subsets[ci]:
-                    r2, J2 = self._image_to_model(Y, w, cap, uv_all.reshape(C, 2, N, 2),
+                for Y, w, cap, rob in self.subsets[ci]:
+                    r2, J2 = self._image_to_model(Y, w, cap, rob, uv_all.reshape(C, 2, N, 2),
                                                   vis.reshape(C, 2, N), idx, duv if jac else None)
                     rs.append(r2)
                     if jac:
@@ -194,7 +210,7 @@ class ChamferCost:
             ev.J = np.concatenate(Js, axis=0)
         return ev
 
-    def _image_to_model(self, Y, weight, cap, uv, vis, idx, duv):
+    def _image_to_model(self, Y, weight, cap, rob, uv, vis, idx, duv):
         """Distances from image points Y (M, 2) to the visible projected rim polylines."""
         cfg = self.cfg
         N = uv.shape[2]
@@ -223,7 +239,7 @@ class ChamferCost:
         dist = np.sqrt(np.maximum(dist2[m_idx, best], 0.0))
         keep = dist < cap
         wi = weight / np.sqrt(max(len(Y), 1))
-        rd, dr = robust(np.where(keep, dist, 0.0), cfg.robust_px)
+        rd, dr = robust(np.where(keep, dist, 0.0), rob)
         r = wi * rd
         if duv is None:
             return r, None

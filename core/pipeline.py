@@ -113,12 +113,19 @@ def silhouette_contour(sil, step=2):
     return pts
 
 
+def outside_distance(sil, max_dist=100.0):
+    """(H, W) float32: distance (px) from each pixel outside the silhouette to it; 0 inside."""
+    import cv2
+    d = cv2.distanceTransform((~sil).astype(np.uint8), cv2.DIST_L2, 5)
+    return np.minimum(d, max_dist).astype(np.float32)
+
+
 def observe(images, cameras, bgs, pool=None):
     """Features of one frame for every camera -> list of CameraObs."""
     def one(ci):
         f = compute_features(images[ci], bgs[ci])
         return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette,
-                         silhouette_contour(f.silhouette))
+                         silhouette_contour(f.silhouette), outside_distance(f.silhouette))
     if pool is None:
         return [one(i) for i in range(len(cameras))]
     return list(pool.map(one, range(len(cameras))))

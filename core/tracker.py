@@ -115,6 +115,28 @@ def fit_pose_to_joints(skel, joints, pose0=None, iters=30, prior=1e-3):
     return pose, rms
 
 
+def contour_coverage(obs, ev, tol_px):
+    """Fraction of silhouette-boundary points within ``tol_px`` of a visible projected rim
+    sample, over all cameras (the part of the actor's outline the model explains).  A limb
+    the model has lost leaves its outline unexplained even when the remaining contours fit."""
+    hit = tot = 0
+    for ob, (uv, vis) in zip(obs, ev.projected):
+        Y = ob.contour_points
+        if Y is None or len(Y) == 0:
+            continue
+        Y = Y[:: max(1, len(Y) // 400)]
+        pair = vis[:, :, :-1] & vis[:, :, 1:]
+        a, b = uv[:, :, :-1][pair], uv[:, :, 1:][pair]
+        t = np.linspace(0, 1, 5)[:, None, None]
+        Q = np.concatenate([uv[vis], (a[None] * (1 - t) + b[None] * t).reshape(-1, 2)])
+        tot += len(Y)
+        if len(Q) == 0:
+            continue
+        d2 = ((Y[:, None, :] - Q[None]) ** 2).sum(-1).min(1)
+        hit += int((d2 <= tol_px ** 2).sum())
+    return hit / tot if tot else 1.0
+
+
 # DOF groups for the hierarchical initialisation
 def _dof_mask(segments):
     m = np.zeros(sk.N_DOF, bool)
@@ -141,7 +163,8 @@ class TrackerConfig:
     prediction_damping: float = 0.7     #: constant-velocity prediction, damped
     lost_residual_px: float = 6.0
     near_px: float = 3.0
-    lost_fraction: float = 0.45
+    lost_fraction: float = 0.4
+    lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
     seed: int = 0
 
 
@@ -153,6 +176,7 @@ class FrameResult:
     lost: bool
     iterations: int
     seconds: float = 0.0
+    coverage: float = 1.0         #: fraction of silhouette-boundary points near a visible model contour
 
 
 class Tracker:
@@ -179,12 +203,15 @@ class Tracker:
                        cur.angles + d * (cur.angles - prev.angles))
 
     def evaluate(self, obs, pose):
+        """(median model->image distance px, fraction of visible samples near a contour,
+        fraction of silhouette-boundary points near a visible model contour, Evaluation)."""
         cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost)
         ev = cost(pose, np.zeros(sk.N_DOF), jac=False, keep_projection=True)
         d = np.concatenate(ev.model_dist) if ev.model_dist else np.zeros(0)
         if len(d) == 0:
-            return float("inf"), 0.0, ev
-        return float(np.median(d)), float(np.mean(d < self.cfg.near_px)), ev
+            return float("inf"), 0.0, 0.0, ev
+        return (float(np.median(d)), float(np.mean(d < self.cfg.near_px)),
+                contour_coverage(obs, ev, 2 * self.cfg.near_px), ev)
 
     def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None):
         """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info)."""
@@ -213,6 +240,7 @@ class Tracker:
         return self._result(obs, pose, info["iterations"])
 
     def _result(self, obs, pose, its):
-        med, frac, _ = self.evaluate(obs, pose)
-        lost = (not np.isfinite(med)) or med > self.cfg.lost_residual_px or frac < self.cfg.lost_fraction
-        return FrameResult(pose, med, frac, bool(lost), its)
+        med, frac, cov, _ = self.evaluate(obs, pose)
+        lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px or frac < self.cfg.lost_fraction
+                or cov < self.cfg.lost_coverage)
+        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov)

@@ -40,9 +40,11 @@ def test_cost_jacobian_vs_finite_differences(term):
     obs = []
     for c in cams:
         pts = np.stack([rng.uniform(40, 280, 300), rng.uniform(20, 220, 300)], 1)
-        obs.append(CameraObs(c, smooth_map(rng, c.size), pts, None, pts[::2] + 3.0))
+        obs.append(CameraObs(c, smooth_map(rng, c.size), pts, None, pts[::2] + 3.0,
+                             smooth_map(rng, c.size) if term == "model" else None))
     cfg = CostConfig(w_model=1.0 if term == "model" else 0.0, w_image=1.0 if term == "image" else 0.0,
-                     w_contour=1.0 if term == "image" else 0.0, image_cap=1e9, contour_cap=1e9, w_prior=0.5)
+                     w_contour=1.0 if term == "image" else 0.0, image_cap=1e9, contour_cap=1e9, w_prior=0.5,
+                     w_outside=1.0 if term == "model" else 0.0)
     cost = ChamferCost(skel, body, obs, cfg)
     cost.draw_subsets(np.random.default_rng(1))
     x = rng.normal(size=44) * 0.01
