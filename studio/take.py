@@ -40,21 +40,12 @@ RIG_COLLECTION = "Mocap Rig"
 
 @contextlib.contextmanager
 def scene_context(scene):
-    """Make ``scene`` the context scene (window scene in the UI, a context override headless)."""
-    win = bpy.context.window
-    # setting window.scene in background mode (a window exists inside an operator call) crashes
-    # Blender later on: headless, a context override is enough
-    if win is not None and not bpy.app.background:
-        old = win.scene
-        win.scene = scene
-        try:
-            with bpy.context.temp_override(window=win, scene=scene, view_layer=scene.view_layers[0]):
-                yield
-        finally:
-            win.scene = old
-    else:
-        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
-            yield
+    """Make ``scene`` (and its first view layer) the context scene through a context override.
+
+    The window's scene is never switched: doing so inside an operator call headless crashes
+    Blender later on, and the override is all the operators used here need."""
+    with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+        yield
 
 
 def capture_points(joints, pad=0.22):
