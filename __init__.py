@@ -19,6 +19,9 @@ OPERATOR_NAMES = (
     "export_rig",
     "import_footage",
     "studio",
+    "build_body",
+    "initialise",
+    "track",
 )
 OPERATOR_MODULES = tuple(importlib.import_module("." + name, __package__ + ".operators")
                          for name in OPERATOR_NAMES)
