@@ -3,11 +3,8 @@
 The artist places, in each camera's Movie Clip (the footage bound by Import Footage), a
 track named after a joint of ``core.joints.TRC_JOINTS`` (``l_knee``, ...) with a marker
 on the frame to initialise.  A joint seen in at least two cameras is triangulated with
-the cameras' calibration (:func:`triangulate_dlt`, linear DLT over undistorted pixels).
-
-Core has no triangulation yet, so the maths lives here as pure numpy functions
-(:func:`triangulate_dlt`, :func:`triangulate_joints`: no bpy), next to the bpy reader
-(:func:`marker_observations`).
+the cameras' calibration (``core.triangulate``: DLT over undistorted pixels, refined on
+the reprojection error).
 
 Conventions.  A Blender marker ``co`` is normalised to the clip size with (0, 0) the
 bottom-left *corner* of the image; OpenCV pixels have (0, 0) the centre of the top-left
@@ -19,64 +16,32 @@ import numpy as np
 
 from ..core.errors import MocapInputError
 from ..core.joints import TRC_JOINTS
+from ..core.triangulate import triangulate_point
 
 
-# ----------------------------------------------------------------------------- pure maths
-
-def projection_matrix(cam):
-    """(3, 4) ``K [R | t]`` of a core.camera.Camera (ideal pinhole, no distortion)."""
-    return cam.K @ np.hstack([cam.R, np.asarray(cam.t, float).reshape(3, 1)])
-
-
-def triangulate_dlt(Ps, uv):
-    """Linear (DLT) triangulation of one point.
-
-    ``Ps`` (C, 3, 4) projection matrices, ``uv`` (C, 2) ideal (undistorted) pixels, C >= 2.
-    Rows are normalised per camera so that each view weighs the same.  Returns
-    ``(X (3,) world metres, reprojection rms px)``.
-    """
-    Ps = np.asarray(Ps, float)
-    uv = np.asarray(uv, float)
-    if len(Ps) < 2 or len(Ps) != len(uv):
-        raise ValueError("triangulate_dlt needs >= 2 views with one pixel each")
-    A = []
-    for P, (u, v) in zip(Ps, uv):
-        for row in (u * P[2] - P[0], v * P[2] - P[1]):
-            A.append(row / max(np.linalg.norm(row), 1e-12))
-    _, _, Vt = np.linalg.svd(np.array(A))
-    Xh = Vt[-1]
-    if abs(Xh[3]) < 1e-12:
-        raise ValueError("triangulate_dlt: point at infinity (parallel rays)")
-    X = Xh[:3] / Xh[3]
-    proj = (Ps @ np.append(X, 1.0))
-    err = proj[:, :2] / proj[:, 2:3] - uv
-    return X, float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
-
+# ----------------------------------------------------------------------------- no bpy
 
 def triangulate_joints(cameras, observations, max_rms_px=None):
-    """Triangulate joints seen in >= 2 cameras.
+    """Triangulate the joints seen in >= 2 cameras (``core.triangulate.triangulate_point``:
+    DLT on undistorted pixels + reprojection refinement through the full camera model).
 
     ``cameras`` list of core.camera.Camera; ``observations`` dict joint -> {camera name:
-    (u, v) OpenCV pixels, distorted as in the footage}.  Pixels are undistorted with
-    ``Camera.undistort_points`` first.  Returns ``(joints dict name -> (3,) metres,
-    rms dict name -> px)``; joints in fewer than 2 cameras are left out.  With
-    ``max_rms_px``, a joint whose reprojection rms exceeds it raises MocapInputError
+    (u, v) OpenCV pixels, as seen in the footage}.  Returns ``(joints dict name -> (3,)
+    metres, rms dict name -> px)``; joints in fewer than 2 (known) cameras are left out.
+    With ``max_rms_px``, a joint whose reprojection rms exceeds it raises MocapInputError
     (a marker on the wrong joint / frame).
     """
     by_name = {c.name: c for c in cameras}
-    P = {c.name: projection_matrix(c) for c in cameras}
     joints, rms = {}, {}
     for joint, obs in observations.items():
         names = [n for n in obs if n in by_name]
         if len(names) < 2:
             continue
-        uv = np.array([by_name[n].undistort_points(np.asarray(obs[n], float)[None])[0]
-                       for n in names])
-        X, e = triangulate_dlt(np.array([P[n] for n in names]), uv)
-        for n in names:
-            if by_name[n].to_camera(X[None])[0, 2] <= 0:
-                raise MocapInputError(f"joint marker {joint!r}: triangulated point is behind camera {n} "
-                                      "(markers on different joints?)")
+        uv = np.array([obs[n] for n in names], float)
+        try:
+            X, e = triangulate_point([by_name[n] for n in names], uv)
+        except MocapInputError as err:
+            raise MocapInputError(f"joint marker {joint!r}: {err}") from err
         if max_rms_px is not None and e > max_rms_px:
             raise MocapInputError(f"joint marker {joint!r}: the markers of cameras {', '.join(names)} "
                                   f"disagree by {e:.1f} px rms (max {max_rms_px:g}): check them")

@@ -221,7 +221,7 @@ def test_update_cones_rebuilds_meshes_from_edited_sizes(scene):
 
 
 # ------------------------------------------------------------------ joint markers
-def test_triangulate_dlt_with_distortion():
+def test_triangulate_markers_with_distortion():
     from markerless_mocap.blender.joint_markers import triangulate_joints
     rng = np.random.default_rng(1)
     cams = []

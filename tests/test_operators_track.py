@@ -1,0 +1,180 @@
+"""mocap.track in background Blender (bpy module) on the tiny take: keys on every frame in a new
+action per run, the residual curve, save / reload / re-track, cancel keeps the tracked frames
+(worker path driven directly: thread + queue + drain), poll messages."""
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import _pkgalias  # noqa: E402
+
+from test_operators_body import tiny_take  # noqa: E402  (shared tiny take, rendered once)
+
+
+@pytest.fixture(scope="module")
+def addon():
+    mod = _pkgalias.load_addon()
+    if not mod.MOCAP_FH_calibration.is_registered:
+        mod.register()
+    try:
+        yield mod
+    finally:
+        mod.unregister()   # bpy as a module deadlocks at exit while classes stay registered
+
+
+@pytest.fixture(scope="module")
+def take(addon):
+    return tiny_take()
+
+
+@pytest.fixture
+def scene(addon):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return bpy.context.scene
+
+
+@pytest.fixture
+def ready(scene, take):
+    """Rig + footage + body + initialised (from the take's init joints)."""
+    init = os.path.join(take, "gt", "init_joints.json")
+    assert bpy.ops.mocap.import_rig(filepath=os.path.join(take, "calib.toml")) == {'FINISHED'}
+    assert bpy.ops.mocap.import_footage(directory=os.path.join(take, "videos")) == {'FINISHED'}
+    assert bpy.ops.mocap.build_body(proportions='FILE', filepath=init) == {'FINISHED'}
+    assert bpy.ops.mocap.initialise(source='FILE', filepath=init) == {'FINISHED'}
+    return scene
+
+
+def _keyed_frames(obj, action, path, index):
+    from markerless_mocap.blender import anim_export
+    fc = anim_export.fcurve_table(action, obj)[(path, index)]
+    return [k.co[0] for k in fc.keyframe_points], [k.co[1] for k in fc.keyframe_points]
+
+
+def _check_track_action(scene, obj, act, frames):
+    from markerless_mocap.blender import anim_export, armature
+    assert obj.animation_data.action == act
+    table = anim_export.fcurve_table(act, obj)
+    from markerless_mocap.core import skeleton as sk
+    for i, bone in enumerate(armature.BONE_NAMES):
+        axes = sk.SEGMENTS[i][2] or "xyz"
+        for ax in axes:
+            f, _ = _keyed_frames(obj, act, f'pose.bones["{bone}"].rotation_euler',
+                                 {"x": 0, "y": 2, "z": 1}[ax])
+            assert f == [float(x) for x in frames], bone
+    f, v = _keyed_frames(obj, act, '["mocap_residual"]', 0)
+    assert f == [float(x) for x in frames]
+    assert all(0.0 <= r <= 1000.0 for r in v)
+    assert v[-1] == pytest.approx(scene.mocap.last_residual, rel=1e-5)
+    assert ('pose.bones["HumanoidRoot"].location', 2) in table
+    # keyed poses read back as the tracked joints are somewhere near the actor (pelvis height)
+    _, poses, _ = anim_export.read_poses(obj, frames=frames, action=act)
+    assert all(0.5 < p.root_t[2] < 1.3 for p in poses)
+
+
+def test_track_keys_every_frame_new_action_per_run_and_reload(ready, tmp_path):
+    scene = ready
+    obj = scene.mocap.body_object
+    init_action = obj.animation_data.action
+    frames = list(range(scene.frame_start, scene.frame_start + 4))
+    assert bpy.ops.mocap.track() == {'FINISHED'}
+    first = obj.animation_data.action
+    assert first != init_action and init_action.name in bpy.data.actions
+    assert scene.mocap.tracked_frames == 4
+    _check_track_action(scene, obj, first, frames)
+    assert list(first["mocap_frames"]) == frames
+    lost = list(first["mocap_lost"])
+    from markerless_mocap.operators.track import frame_ranges_text
+    assert scene.mocap.lost_frames == frame_ranges_text(lost)
+    # re-track: a second action, the first kept intact
+    n_first = len(first.fcurves) if hasattr(first, "fcurves") and not hasattr(first, "layers") else None
+    assert bpy.ops.mocap.track() == {'FINISHED'}
+    second = obj.animation_data.action
+    assert second != first and first.name in bpy.data.actions and first.use_fake_user
+    _check_track_action(scene, obj, second, frames)
+    f, _ = _keyed_frames(obj, first, '["mocap_residual"]', 0)
+    assert len(f) == 4 and n_first in (None, len(first.fcurves))
+    # custom range
+    assert bpy.ops.mocap.track(use_custom_range=True, frame_start=frames[1], frame_end=frames[2]) == {'FINISHED'}
+    _check_track_action(scene, obj, obj.animation_data.action, frames[1:3])
+    # save, reload, re-track
+    path = str(tmp_path / "tracked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    names = sorted(a.name for a in bpy.data.actions)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.context.scene
+    obj = scene.mocap.body_object
+    assert obj is not None and scene.mocap.initialised
+    assert sorted(a.name for a in bpy.data.actions) == names
+    assert bpy.ops.mocap.track() == {'FINISHED'}
+    assert len(bpy.data.actions) == len(names) + 1
+    _check_track_action(scene, obj, obj.animation_data.action, frames)
+
+
+def test_cancel_keeps_the_frames_tracked_so_far(ready):
+    from markerless_mocap.operators import track as T
+    scene = ready
+    obj = scene.mocap.body_object
+    before = obj.animation_data.action
+    job = T.make_job(scene)
+    assert job.total == 4
+    main_thread = __import__("threading").current_thread()
+    seen = []
+
+    def hook(j, n):
+        seen.append(__import__("threading").current_thread() is not main_thread)
+        if n == 2:
+            j.cancel()
+    job.step_hook = hook
+    job.start()
+    job.wait(timeout=120)
+    assert not job.thread.is_alive() and job.done and job.error is None
+    assert all(seen) and len(seen) == 2          # the worker ran on its own thread
+    assert job.cancelled and job.frames == [scene.frame_start, scene.frame_start + 1]
+    act = T.finish_job(scene, job)
+    assert act is not None and act != before and before.name in bpy.data.actions
+    assert scene.mocap.tracked_frames == 2
+    _check_track_action(scene, obj, act, job.frames)
+
+
+def test_worker_error_is_reported_and_keeps_frames(ready):
+    from markerless_mocap.operators import track as T
+    scene = ready
+    job = T.make_job(scene)
+    job.inputs.offsets[1] = 2            # camera 2 runs out of footage on the third frame
+    job.start()
+    job.wait(timeout=120)
+    assert job.done and job.error is not None
+    assert "cam02" in str(job.error[0]) and "frame" in str(job.error[0])
+    assert len(job.frames) == 2
+    act = T.finish_job(scene, job)
+    assert len(_keyed_frames(scene.mocap.body_object, act, '["mocap_residual"]', 0)[0]) == 2
+
+
+def test_poll_messages(scene, take):
+    from markerless_mocap.operators.track import track_ready, scene_frames_to_track, read_inputs
+    assert track_ready(scene) == (False, "Import a camera rig first")
+    assert not bpy.ops.mocap.track.poll()
+    assert bpy.ops.mocap.import_rig(filepath=os.path.join(take, "calib.toml")) == {'FINISHED'}
+    ok, why = track_ready(scene)
+    assert not ok and why.startswith("No footage for cam01")
+    assert bpy.ops.mocap.import_footage(directory=os.path.join(take, "videos")) == {'FINISHED'}
+    assert track_ready(scene) == (False, "Build the body first")
+    assert bpy.ops.mocap.build_body(proportions='HEIGHT') == {'FINISHED'}
+    assert track_ready(scene) == (False, "Initialise the body pose first")
+    assert not bpy.ops.mocap.track.poll()
+    # frame offsets shrink the trackable range
+    bpy.data.objects["cam02"].mocap.frame_offset = 1
+    inputs = read_inputs(scene)
+    assert list(scene_frames_to_track(scene, inputs)) == [scene.frame_start, scene.frame_start + 1,
+                                                          scene.frame_start + 2]
+    with pytest.raises(Exception, match="no footage"):
+        scene_frames_to_track(scene, inputs, scene.frame_start, scene.frame_start + 3)
+
+
+def test_frame_ranges_text():
+    from markerless_mocap.operators.track import frame_ranges_text
+    assert frame_ranges_text([]) == ""
+    assert frame_ranges_text([40, 12, 13, 14, 15]) == "12-15, 40"
+    assert frame_ranges_text([3, 5]) == "3, 5"
