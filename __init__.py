@@ -11,6 +11,7 @@ import importlib
 import bpy
 
 from .blender import props
+from .panels import animation as animation_panel
 from .panels import main as main_panel
 
 # operators/<name>.py, one line each, in registration order (each exposes ``CLASSES``).
@@ -22,11 +23,15 @@ OPERATOR_NAMES = (
     "build_body",
     "initialise",
     "track",
+    "clean",
+    "retarget",
+    "export_anim",
 )
 OPERATOR_MODULES = tuple(importlib.import_module("." + name, __package__ + ".operators")
                          for name in OPERATOR_NAMES)
 PANEL_MODULES = (
     main_panel,
+    animation_panel,   # sub-panels of main_panel's MOCAP_PT_output: after it
 )
 
 

@@ -204,59 +204,19 @@ def _euler_yzx(M, prev=None):
     return best
 
 
-def _channelbag_fcurves(action, obj):
-    """The F-curve collection to write into, for legacy and layered actions."""
-    if hasattr(action, "layers") and hasattr(action, "slots") and bpy.app.version >= (4, 4, 0):
-        slot = obj.animation_data.action_slot
-        if slot is None:
-            slot = action.slots.new(id_type="OBJECT", name=obj.name)
-            obj.animation_data.action_slot = slot
-        from bpy_extras import anim_utils
-        return anim_utils.action_ensure_channelbag_for_slot(action, slot).fcurves
-    return action.fcurves
-
-
-def new_action(obj, name):
-    """A new action assigned to ``obj`` (the previous one is kept, never overwritten)."""
-    act = bpy.data.actions.new(name)
-    act.use_fake_user = True
-    if obj.animation_data is None:
-        obj.animation_data_create()
-    obj.animation_data.action = act
-    return act
-
-
-def write_curve(fcurves, data_path, index, frames, values, group=None):
-    fc = fcurves.new(data_path, index=index, action_group=group or "")
-    fc.keyframe_points.add(len(frames))
-    co = np.empty(2 * len(frames), dtype=np.float32)
-    co[0::2] = frames
-    co[1::2] = values
-    fc.keyframe_points.foreach_set("co", co)
-    fc.keyframe_points.foreach_set("interpolation", [1] * len(frames))   # LINEAR
-    fc.update()
-    return fc
-
-
 def key_poses(obj, skel, frames, poses, residuals=None, action_name=None, scene_frames=None):
-    """Key the armature on scene frames ``scene_frames`` (default: ``frames``) in a new action.
+    """Key the armature on scene frames ``scene_frames`` (default: ``frames``) in a new action
+    (the previous action is kept, never overwritten).
 
     ``residuals`` (F,) are keyed on the custom property ``mocap_residual`` of the object so
-    they can be plotted in the Graph Editor.  Returns the action.
+    they can be plotted in the Graph Editor.  Bulk F-curve writes (``blender.anim_export``,
+    legacy and layered actions).  Returns the action.
     """
+    from .anim_export import key_body, ensure_fcurves, write_curve
     sf = np.asarray(scene_frames if scene_frames is not None else frames, dtype=float)
-    act = new_action(obj, action_name or f"{obj.name} track")
-    fcs = _channelbag_fcurves(act, obj)
-    eul, loc = pose_channels(skel, poses)
-    root = BONE_NAMES[0]
-    for i in range(3):
-        write_curve(fcs, f'pose.bones["{root}"].location', i, sf, loc[:, i], root)
-    for n in BONE_NAMES:
-        dofs = [0, 1, 2] if n == root else sorted({"x": 0, "y": 2, "z": 1}[a]
-                                                  for a in sk.SEGMENTS[BONE_NAMES.index(n)][2])
-        for i in dofs:
-            write_curve(fcs, f'pose.bones["{n}"].rotation_euler', i, sf, eul[n][:, i], n)
+    act = key_body(obj, skel, poses, sf, action_name=action_name)
     if residuals is not None:
         obj["mocap_residual"] = float(residuals[0])
-        write_curve(fcs, '["mocap_residual"]', 0, sf, np.asarray(residuals, float), "Mocap")
+        write_curve(ensure_fcurves(act, obj), '["mocap_residual"]', 0, sf,
+                    np.asarray(residuals, float), "Mocap")
     return act

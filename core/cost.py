@@ -40,6 +40,7 @@ class CostConfig:
     image_segments: int = 3       #: straight pieces per projected rim for the image -> model distance
     w_prior: float = 2.0          #: per radian, on joint angles
     sliding: bool = True          #: use the sliding term B of the rim Jacobian
+    w_bounds: float = 3.0         #: per radian outside SOFT_BOUNDS_DEG
     robust_px: float = 6.0        #: Cauchy scale of the distances (px); 0 = plain least squares
     #: weight of the model -> image samples of cones that rigid cones model poorly
     cone_weights: dict = field(default_factory=lambda: {
@@ -93,6 +94,34 @@ def visible_rim_samples(R, o, body, cam, n):
     return rim, P, cand & ~hidden
 
 
+#: soft anatomical bounds (degrees) on joint angles, generous: a hinge penalty outside.
+#: Keeps unobservable DOFs (twists of near-round cones, hands, feet) from wandering into
+#: flipped, equivalent configurations.  Signs follow core.skeleton (knee flexes with -x).
+SOFT_BOUNDS_DEG = {
+    "abdomen.x": (-40, 60), "thorax.y": (-40, 40), "thorax.z": (-45, 45),
+    "neck.x": (-50, 50), "neck.y": (-50, 50), "head.x": (-60, 60), "head.y": (-50, 50), "head.z": (-90, 90),
+    "l_clavicle.y": (-20, 45), "r_clavicle.y": (-20, 45),
+    "l_upper_arm.x": (-90, 200), "r_upper_arm.x": (-90, 200),
+    "l_upper_arm.y": (-190, 40), "r_upper_arm.y": (-40, 190),
+    "l_upper_arm_twist.z": (-100, 100), "r_upper_arm_twist.z": (-100, 100),
+    "l_forearm.x": (-5, 160), "r_forearm.x": (-5, 160), "l_forearm.z": (-120, 120), "r_forearm.z": (-120, 120),
+    "l_hand.x": (-80, 90), "r_hand.x": (-80, 90), "l_hand.y": (-45, 45), "r_hand.y": (-45, 45),
+    "l_thigh.x": (-45, 140), "r_thigh.x": (-45, 140), "l_thigh.y": (-70, 35), "r_thigh.y": (-35, 70),
+    "l_thigh_twist.z": (-70, 70), "r_thigh_twist.z": (-70, 70),
+    "l_shin.x": (-150, 5), "r_shin.x": (-150, 5), "l_shin.z": (-40, 40), "r_shin.z": (-40, 40),
+    "l_foot.x": (-70, 40), "r_foot.x": (-70, 40), "l_foot.z": (-40, 40), "r_foot.z": (-40, 40),
+}
+
+
+def soft_bounds():
+    lo = np.full(sk.N_ANGLES, -np.inf)
+    hi = np.full(sk.N_ANGLES, np.inf)
+    for n, (a, b) in SOFT_BOUNDS_DEG.items():
+        k = sk.DOF[n] - sk.N_ROOT
+        lo[k], hi[k] = np.radians(a), np.radians(b)
+    return lo, hi
+
+
 def robust(d, scale):
     """Cauchy-robust residual of non-negative distances: r = s sqrt(log(1 + (d/s)^2)).
 
@@ -121,8 +150,16 @@ class ChamferCost:
         for k, (seg, _) in enumerate(sk.ANGLE_DOFS):
             pm[sk.N_ROOT + k] *= self.cfg.prior_scale.get(sk.SEGMENT_NAMES[seg], 1.0)
         self.cone_w = np.array([self.cfg.cone_weights.get(n, 1.0) for n in body.names])
+        self.lo, self.hi = soft_bounds()
+        self.joint_targets = None      #: optional (segments (J,), positions (J, 3)) 3-D joint term
         self.prior_w = pm * self.cfg.w_prior
         self.subsets = None
+
+    def set_joint_targets(self, joints, weight):
+        """Pull joints (dict H-Anim name -> (3,) metres) toward given positions, ``weight`` per metre."""
+        names = [n for n in joints if n in sk.JOINT_SEGMENT]
+        self.joint_targets = (np.array([sk.JOINT_SEGMENT[n] for n in names]),
+                              np.array([joints[n] for n in names], float), weight / np.sqrt(max(len(names), 1)))
 
     def draw_subsets(self, rng):
         """Draw the random image-point subsets (re-drawn each LM iteration): per camera a
@@ -205,6 +242,23 @@ class ChamferCost:
         rs.append(rp)
         if jac:
             Js.append(np.diag(self.prior_w))
+        if self.joint_targets is not None:
+            segs, T, wj = self.joint_targets
+            Pj = kin.o[segs]
+            rs.append(wj * (Pj - T).ravel())
+            if jac:
+                Js.append(wj * kin.point_jacobian(Pj, segs).reshape(-1, sk.N_DOF))
+        # soft anatomical bounds on the absolute angles
+        if cfg.w_bounds > 0:
+            ang = pose.angles + x[sk.N_ROOT:]
+            over = np.maximum(ang - self.hi, 0.0)
+            under = np.maximum(self.lo - ang, 0.0)
+            rs.append(cfg.w_bounds * (over + under))
+            if jac:
+                Jb = np.zeros((sk.N_ANGLES, sk.N_DOF))
+                k = np.arange(sk.N_ANGLES)
+                Jb[k, sk.N_ROOT + k] = cfg.w_bounds * ((over > 0).astype(float) - (under > 0))
+                Js.append(Jb)
         ev.r = np.concatenate(rs)
         if jac:
             ev.J = np.concatenate(Js, axis=0)

@@ -14,6 +14,7 @@
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from . import skeleton as sk
 from .cost import ChamferCost, CostConfig, levenberg_marquardt
@@ -132,8 +133,8 @@ def contour_coverage(obs, ev, tol_px):
         tot += len(Y)
         if len(Q) == 0:
             continue
-        d2 = ((Y[:, None, :] - Q[None]) ** 2).sum(-1).min(1)
-        hit += int((d2 <= tol_px ** 2).sum())
+        d, _ = cKDTree(Q).query(Y, distance_upper_bound=tol_px)
+        hit += int(np.isfinite(d).sum())
     return hit / tot if tot else 1.0
 
 
@@ -164,6 +165,7 @@ class TrackerConfig:
     lost_residual_px: float = 6.0
     near_px: float = 3.0
     lost_fraction: float = 0.4
+    w_init_joints: float = 300.0    #: per metre, 3-D init-joint term on the first frame
     lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
     seed: int = 0
 
@@ -213,22 +215,29 @@ class Tracker:
         return (float(np.median(d)), float(np.mean(d < self.cfg.near_px)),
                 contour_coverage(obs, ev, 2 * self.cfg.near_px), ev)
 
-    def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None):
-        """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info)."""
+    def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None):
+        """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info).
+
+        ``joints`` (dict name -> (3,)) adds a 3-D joint term (the init joints on the first frame)."""
         base = pose
         prior = np.zeros(sk.N_DOF)
         if prior_pose is not None:
             prior[6:] = prior_pose.angles - base.angles
         cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost, prior=prior)
+        if joints is not None:
+            cost.set_joint_targets(joints, self.cfg.w_init_joints)
         x, info = levenberg_marquardt(cost, base, free, max_iter=iters or self.cfg.max_iter,
                                       rng=self.rng)
         return base.apply(x), info
 
-    def initialise(self, obs, pose):
-        """Hierarchical fit on the first frame, starting from ``pose``."""
+    def initialise(self, obs, pose, joints=None):
+        """Hierarchical fit on the first frame, starting from ``pose`` (thesis fig 5.29-5.30):
+        root only, then trunk and limb roots, then the rest.  ``joints`` (the init joints, if
+        the user gave them) stay in the fit as a 3-D term, so the first pose honours them."""
         its = 0
         for free in HIERARCHY:
-            pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose)
+            pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose,
+                                  joints=joints)
             its += info["iterations"]
         self.history = [pose]
         return self._result(obs, pose, its)
