@@ -48,6 +48,26 @@ def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None):
     return out
 
 
+def crop_to_points(img, cam, points, margin=0.3):
+    """Crop ``img`` to the projection of ``points`` (J,3) plus ``margin`` of the box size
+    (the actor fills the tile instead of a corner of a wide view)."""
+    P = np.asarray(points, float)
+    P = P[np.isfinite(P).all(1)]
+    if len(P) == 0:
+        return img
+    uv = cam.project(P)
+    (u0, v0), (u1, v1) = uv.min(0), uv.max(0)
+    h = (v1 - v0) * (1 + 2 * margin)
+    w = max(u1 - u0, 0.6 * h) * (1 + margin)
+    cu, cv_ = (u0 + u1) / 2, (v0 + v1) / 2
+    H, W = img.shape[:2]
+    a, b = int(max(0, cu - w / 2)), int(min(W, cu + w / 2))
+    c, d = int(max(0, cv_ - h / 2)), int(min(H, cv_ + h / 2))
+    if b - a < 8 or d - c < 8:
+        return img
+    return img[c:d, a:b]
+
+
 def plot_series(series, labels, size=(900, 320), title="", ylabel="", colors=None, marks=()):
     """A line plot as a BGR image.  series: list of (F,) arrays; marks: x positions to flag."""
     w, h = size

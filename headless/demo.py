@@ -114,8 +114,9 @@ def visual_report(take, out, cams, vids, n_overlay=3):
         for cam, v in zip(cams, vids):
             with FrameSource(v) as src:
                 img = src.read(frames[k])
-            tiles.append(rp.draw_model(img, skel, body, poses[k], cam, joints=est["positions"][k], gt=G[k]))
-        h = max(t.shape[0] for t in tiles)
+            t = rp.draw_model(img, skel, body, poses[k], cam, joints=est["positions"][k], gt=G[k])
+            tiles.append(rp.crop_to_points(t, cam, G[k], margin=0.35))
+        h = 480
         row = np.concatenate([cv2.resize(t, (int(t.shape[1] * h / t.shape[0]), h)) for t in tiles], axis=1)
         scale = min(1.0, 1800 / row.shape[1])
         row = cv2.resize(row, (int(row.shape[1] * scale), int(row.shape[0] * scale)))
