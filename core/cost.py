@@ -141,7 +141,7 @@ def robust(d, scale):
 class ChamferCost:
     """Residuals and Jacobian of the contour distance for one frame."""
 
-    def __init__(self, skel, body, obs, config=None, prior=None, prior_weight_mask=None):
+    def __init__(self, skel, body, obs, config=None, prior=None, prior_weight_mask=None, collisions=None):
         self.skel, self.body, self.obs = skel, body, obs
         self.cfg = config or CostConfig()
         self.prior = np.zeros(sk.N_DOF) if prior is None else np.asarray(prior, float)
@@ -152,6 +152,7 @@ class ChamferCost:
         self.cone_w = np.array([self.cfg.cone_weights.get(n, 1.0) for n in body.names])
         self.lo, self.hi = soft_bounds()
         self.joint_targets = None      #: optional (segments (J,), positions (J, 3)) 3-D joint term
+        self.collisions = collisions   #: optional core.collisions.CollisionModel (repulsion term)
         self.prior_w = pm * self.cfg.w_prior
         self.subsets = None
 
@@ -242,6 +243,11 @@ class ChamferCost:
         rs.append(rp)
         if jac:
             Js.append(np.diag(self.prior_w))
+        if self.collisions is not None:
+            rc, Jc = self.collisions.residuals(kin, body)
+            rs.append(rc)
+            if jac:
+                Js.append(Jc)
         if self.joint_targets is not None:
             segs, T, wj = self.joint_targets
             Pj = kin.o[segs]

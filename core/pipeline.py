@@ -98,6 +98,8 @@ class TakeResult:
     near_fraction: list = field(default_factory=list)
     lost: list = field(default_factory=list)            #: video frame indices flagged lost
     seconds: list = field(default_factory=list)
+    penetration_m: list = field(default_factory=list)
+    coverage: list = field(default_factory=list)
     skel: object = None
     body: object = None
     init_rms_m: float = None
@@ -144,6 +146,7 @@ def track_frames(cameras, sources, frames, init_joints, plates=None, model=17, c
     state = TakeResult(skel=skel, body=body, init_rms_m=rms)
     bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)
+    tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:
         for n, fi in enumerate(frames):
             t0 = time.perf_counter()
@@ -159,6 +162,8 @@ def track_frames(cameras, sources, frames, init_joints, plates=None, model=17, c
             state.residual_px.append(res.residual_px)
             state.near_fraction.append(res.near_fraction)
             state.seconds.append(res.seconds)
+            state.penetration_m.append(res.penetration_m)
+            state.coverage.append(res.coverage)
             if res.lost:
                 state.lost.append(fi)
             yield state, fi, res, J
@@ -226,6 +231,8 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "residual_px": [float(r) for r in state.residual_px],
         "near_fraction": [float(r) for r in state.near_fraction],
         "lost": [int(f) for f in state.lost],
+        "coverage": [float(c) for c in state.coverage],
+        "max_penetration_m": float(max(state.penetration_m)) if state.penetration_m else 0.0,
         "init_joint_rms_m": state.init_rms_m,
         "segment_lengths_m": {k: float(v) for k, v in state.skel.lengths.items()},
         "body": state.body.to_dict(),

@@ -168,6 +168,7 @@ class TrackerConfig:
     w_init_joints: float = 300.0    #: per metre, 3-D init-joint term on the first frame
     lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
     seed: int = 0
+    collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)
 
 
 @dataclass
@@ -179,6 +180,7 @@ class FrameResult:
     iterations: int
     seconds: float = 0.0
     coverage: float = 1.0         #: fraction of silhouette-boundary points near a visible model contour
+    penetration_m: float = 0.0    #: deepest interpenetration between non-adjacent cones
 
 
 class Tracker:
@@ -189,6 +191,10 @@ class Tracker:
         self.cfg = config or TrackerConfig()
         self.rng = np.random.default_rng(self.cfg.seed)
         self.history = []        # absolute pose vectors of the last frames
+        self.collisions = None
+        if self.cfg.collisions:
+            from .collisions import CollisionModel
+            self.collisions = CollisionModel(body)
 
     def predict(self):
         h = self.history
@@ -223,7 +229,8 @@ class Tracker:
         prior = np.zeros(sk.N_DOF)
         if prior_pose is not None:
             prior[6:] = prior_pose.angles - base.angles
-        cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost, prior=prior)
+        cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost, prior=prior,
+                           collisions=self.collisions)
         if joints is not None:
             cost.set_joint_targets(joints, self.cfg.w_init_joints)
         x, info = levenberg_marquardt(cost, base, free, max_iter=iters or self.cfg.max_iter,
@@ -242,6 +249,12 @@ class Tracker:
         self.history = [pose]
         return self._result(obs, pose, its)
 
+    def tolerate_rest_overlaps(self, pose):
+        """Record the overlaps the sized body has in ``pose`` (e.g. hands inside the thighs of a
+        generic body in the rest pose) as tolerated, so they are not pushed apart."""
+        if self.collisions is not None:
+            self.collisions.tolerate_overlaps(sk.forward_kinematics(self.skel, pose), self.body)
+
     def track(self, obs):
         pred = self.predict()
         pose, info = self.fit(obs, pred, prior_pose=pred)
@@ -250,6 +263,10 @@ class Tracker:
 
     def _result(self, obs, pose, its):
         med, frac, cov, _ = self.evaluate(obs, pose)
+        depth = 0.0
+        if self.collisions is not None:
+            depth, _ = self.collisions.max_penetration(sk.forward_kinematics(self.skel, pose), self.body,
+                                                       tolerated=False)
         lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px or frac < self.cfg.lost_fraction
                 or cov < self.cfg.lost_coverage)
-        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov)
+        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, penetration_m=float(depth))
