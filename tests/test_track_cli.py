@@ -1,0 +1,101 @@
+"""`cli.py track` end to end on the shipped demo take (3 frames), and its input checks."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from markerless_mocap.core import evaluate
+from markerless_mocap.core.joints import TRC_JOINTS
+from markerless_mocap.core.trc import read_trc
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TAKE = os.path.join(ROOT, "data", "demo_take")
+CAMS = ("cam01", "cam02", "cam04", "cam05")
+
+
+def cli(*args, timeout=600):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=ROOT)
+
+
+def track_args(out, videos=None, init=None, frames="0:3", extra=()):
+    videos = videos or [os.path.join(TAKE, "videos", f"{c}.mp4") for c in CAMS]
+    a = ["track", "--calib", os.path.join(TAKE, "calib.toml")]
+    for v in videos:
+        a += ["--video", v]
+    for c in CAMS:
+        a += ["--plate", os.path.join(TAKE, "plates", f"{c}.mp4")]
+    a += ["--init-joints", init or os.path.join(TAKE, "gt", "init_joints.json"), "--frames", frames,
+          "--out", str(out), "--quiet", *extra]
+    return a
+
+
+@pytest.fixture(scope="module")
+def tracked(tmp_path_factory):
+    out = tmp_path_factory.mktemp("track") / "result"
+    r = cli(*track_args(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out
+
+
+def test_track_writes_every_output(tracked):
+    for n in ("take.blend", "take.bvh", "take.trc", "report.json"):
+        assert (tracked / n).is_file(), n
+    rep = json.loads((tracked / "report.json").read_text())
+    for k in ("frames", "cameras", "resolution", "seconds_total", "seconds_per_frame", "residual_px", "lost"):
+        assert k in rep, k
+    assert rep["frames"] == 3 and rep["cameras"] == list(CAMS) and rep["resolution"] == [800, 600]
+    assert len(rep["residual_px"]) == 3 and all(np.isfinite(rep["residual_px"]))
+    trc = read_trc(str(tracked / "take.trc"))
+    assert trc["names"] == list(TRC_JOINTS)
+    assert list(trc["frames"]) == [1, 2, 3]
+    # no temporary folder or part file left behind
+    assert not [p for p in os.listdir(tracked.parent) if p.startswith(".")]
+
+
+def test_track_is_accurate_on_the_first_frames(tracked):
+    est = read_trc(str(tracked / "take.trc"))["positions"]
+    gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:3]
+    s = evaluate.summary(est, gt)
+    assert s["mpjpe_mm"] < 60.0, s
+
+
+def test_missing_video_names_the_file_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    vids = [os.path.join(TAKE, "videos", f"{c}.mp4") for c in CAMS]
+    vids[2] = str(tmp_path / "nope.mp4")
+    r = cli(*track_args(out, videos=vids))
+    assert r.returncode == 2
+    assert "nope.mp4" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_mismatched_frame_counts_name_the_camera(tmp_path):
+    vids = [os.path.join(TAKE, "videos", f"{c}.mp4") for c in CAMS]
+    vids[1] = os.path.join(TAKE, "plates", "cam02.mp4")     # 5 frames instead of 40
+    r = cli(*track_args(tmp_path / "out", videos=vids))
+    assert r.returncode == 2
+    assert "cam02" in r.stderr
+
+
+def test_joints_outside_every_view_are_refused(tmp_path):
+    d = json.loads(open(os.path.join(TAKE, "gt", "init_joints.json")).read())
+    d["joints"] = {k: [v[0], v[1], v[2] + 50.0] for k, v in d["joints"].items()}   # above every camera
+    p = tmp_path / "far.json"
+    p.write_text(json.dumps(d))
+    r = cli(*track_args(tmp_path / "out", init=str(p)))
+    assert r.returncode == 2
+    assert "outside every camera" in r.stderr
+
+
+def test_wrong_video_count_and_unknown_camera(tmp_path):
+    vids = [os.path.join(TAKE, "videos", f"{c}.mp4") for c in CAMS[:3]]
+    r = cli(*track_args(tmp_path / "out", videos=vids))
+    assert r.returncode == 2 and "3 given for 4 cameras" in r.stderr
+    named = [f"cam99={os.path.join(TAKE, 'videos', 'cam01.mp4')}"] + \
+            [f"{c}={os.path.join(TAKE, 'videos', c + '.mp4')}" for c in CAMS[1:]]
+    r = cli(*track_args(tmp_path / "out", videos=named))
+    assert r.returncode == 2 and "cam99" in r.stderr
