@@ -1,0 +1,466 @@
+"""Automatic initialisation of a take: find, orient, pose and size the actor from the
+silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.md §8).
+
+1. **Visual hull** (:func:`visual_hull`): a voxel grid over the volume seen by >= 2
+   cameras, carved by the silhouettes (coarse 8 cm grid on dilated silhouettes, then
+   a 3 cm grid around what survived; largest connected component).  Gives the floor
+   (lowest voxel), the stature (hull height) and the root position (centroid of the
+   voxels at hip height).  World is Z up (the calibration convention).
+2. **Orientation search**: a generic model (core.skeleton.Skeleton.generic scaled to
+   the hull height, core.body.make_body) in an A-pose (arms 40 deg out, legs 3.5 deg
+   apart) is placed at the root estimate for ``n_yaws`` yaws; each is fitted with the
+   root, then the first level of the hierarchy free (core.tracker.HIERARCHY); the best
+   ``keep`` are fitted through the whole hierarchy and the best score wins.  Score =
+   fraction of the silhouette outline explained by the model (coverage) + fraction of
+   visible model samples near an image contour.
+3. **Sizing**: segment lengths by a chamfer fit of the length parameters jointly with
+   the pose (:func:`refine_lengths`), then the cones (core.sizing.size_body: silhouette
+   widths then colour variance, alternated with pose fits), then a final full refit.
+4. **Report**: score margin best vs second-best orientation, residual, coverage,
+   hull height.  Refuses (MocapInputError) when fewer than 2 cameras have a
+   silhouette, the hull is empty, or the best fit is poor.
+
+:func:`auto_track_frames` is :func:`core.pipeline.track_frames` with this
+initialisation instead of joint centres (same yield contract).
+:func:`reinitialise` recovers a lost track with the same machinery.
+"""
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from . import body as bd
+from . import skeleton as sk
+from .cost import ChamferCost
+from .errors import MocapInputError
+from .joints import TRC_JOINTS
+from .sizing import LENGTH_PARAMS, SizingConfig, lengths_from_params, params_from_lengths, size_body
+from .tracker import ALL, HIERARCHY, LEVEL1, ROOT_ONLY, Tracker, TrackerConfig
+
+#: A-pose joint angles (radians) of the generic start
+A_POSE = {"l_upper_arm.y": -0.7, "r_upper_arm.y": 0.7, "l_thigh.y": -0.06, "r_thigh.y": 0.06,
+          "l_forearm.x": 0.1, "r_forearm.x": 0.1}
+
+MIN_COVERAGE = 0.55          #: refuse below this fraction of the outline explained
+MAX_RESIDUAL_PX = 8.0        #: refuse above this median model -> image distance
+
+
+# ============================================================================ visual hull
+
+def _carve(cameras, sils, pts, min_views=2, misses=1):
+    """Keep points (P, 3) seen by >= ``min_views`` cameras and inside the silhouette of
+    all of them but at most ``misses`` (silhouettes lose dark hair, shoes and hands in
+    some views; a strict intersection would carve them away).  ``misses`` only applies
+    to points seen by >= 3 cameras.  Returns (P,) bool."""
+    inside = np.zeros(len(pts), int)
+    views = np.zeros(len(pts), int)
+    for cam, sil in zip(cameras, sils):
+        if sil is None:
+            continue
+        H, W = sil.shape
+        front = cam.to_camera(pts)[:, 2] > 0.1
+        uv = np.full((len(pts), 2), -1.0)
+        uv[front] = cam.project(pts[front])
+        u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+        inimg = front & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        views += inimg
+        ok = np.zeros(len(pts), bool)
+        ok[inimg] = sil[v[inimg], u[inimg]]
+        inside += ok
+    allowed = np.where(views >= 3, misses, 0)
+    return (views >= min_views) & (inside >= views - allowed)
+
+
+def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=None):
+    """Coarse visual hull of the actor.
+
+    cameras : list of Camera; sils : list of (H, W) bool silhouettes (None = no view).
+    z_range : (zmin, zmax) metres; default (-0.3, highest camera + 0.5).
+    floor_z : the floor's height if known.  Default (open choice): z = 0 when the hull's
+        lowest voxel lies within [-0.05, 0.25] m (calibration boards put the world origin
+        on the floor; the shoes are often missing from silhouettes), else that voxel.
+    Returns dict with ``points`` (P, 3) fine voxel centres, ``voxel`` (m), ``floor``,
+    ``top``, ``height`` (m), ``centroid`` (3,), ``root_xy`` (2,), ``axes`` (2, 2)
+    horizontal principal directions (major first).  Raises MocapInputError when fewer
+    than 2 cameras have a silhouette or nothing survives the carving.
+    """
+    import cv2
+    from scipy import ndimage
+    have = [c.name for c, s in zip(cameras, sils) if s is not None and s.any()]
+    if len(have) < 2:
+        raise MocapInputError(f"automatic initialisation: the actor's silhouette is found in "
+                              f"{len(have)} camera(s) ({', '.join(have) or 'none'}); need at least 2")
+    sils = [s if (s is not None and s.any()) else None for s in sils]
+    C = np.array([c.center for c in cameras])
+    lo, hi = C[:, :2].min(0), C[:, :2].max(0)
+    if z_range is None:
+        z_range = (-0.3, float(C[:, 2].max()) + 0.5)
+
+    def grid(lo3, hi3, step):
+        axes = [np.arange(lo3[i] + step / 2, hi3[i], step) for i in range(3)]
+        g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+        return g, axes
+
+    dil = lambda s, r: None if s is None else cv2.dilate(s.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)  # noqa: E731
+    g, _ = grid(np.r_[lo, z_range[0]], np.r_[hi, z_range[1]], coarse)
+    k = _carve(cameras, [dil(s, 6) for s in sils], g.reshape(-1, 3)).reshape(g.shape[:3])
+    lab, n = ndimage.label(k)
+    if n == 0:
+        raise MocapInputError("automatic initialisation: the silhouettes do not intersect in 3-D "
+                              "(visual hull empty): check the calibration and the background plates")
+    sizes = ndimage.sum(k, lab, index=np.arange(1, n + 1))
+    sel = g[lab == (1 + int(np.argmax(sizes)))]
+    lo3, hi3 = sel.min(0) - coarse, sel.max(0) + coarse
+    g, axes = grid(lo3, hi3, fine)
+    shape = g.shape[:3]
+    k = _carve(cameras, [dil(s, 1) for s in sils], g.reshape(-1, 3)).reshape(shape)
+    lab, n = ndimage.label(k)
+    if n == 0:
+        raise MocapInputError("automatic initialisation: the visual hull is empty at 3 cm resolution")
+    sizes = ndimage.sum(k, lab, index=np.arange(1, n + 1))
+    big = lab == (1 + int(np.argmax(sizes)))
+    P = g[big]
+    floor, top = float(P[:, 2].min() - fine / 2), float(P[:, 2].max() + fine / 2)
+    if floor_z is not None:
+        floor = float(floor_z)
+    elif -0.05 <= floor <= 0.25:
+        floor = 0.0          # shoes are often lost in the silhouettes: the world floor z = 0
+    height = top - floor
+    band = np.abs(P[:, 2] - (floor + 0.52 * height)) < 0.1 * height
+    root_xy = (P[band] if band.sum() > 5 else P)[:, :2].mean(0)
+    Q = P[:, :2] - P[:, :2].mean(0)
+    w, V = np.linalg.eigh(Q.T @ Q / max(len(Q), 1))
+    return {"points": P, "voxel": fine, "floor": floor, "top": top, "height": height,
+            "centroid": P.mean(0), "root_xy": root_xy, "axes": V[:, ::-1].T,
+            "n_voxels": int(len(P))}
+
+
+# ============================================================================ model and poses
+
+def a_pose(skel, root_xy, floor, yaw):
+    """Generic A-pose standing on ``floor`` at ``root_xy``, facing ``yaw`` (0 = +y)."""
+    L = skel.lengths
+    z = floor + L["thigh"] + L["shin"] + L["ankle_height"]
+    p = sk.Pose.rest(root_t=(root_xy[0], root_xy[1], z), yaw=yaw)
+    for n, v in A_POSE.items():
+        p.angles[sk.DOF[n] - sk.N_ROOT] = v
+    return p
+
+
+def heading(pose):
+    """Yaw (radians, 0 = facing +y, counter-clockwise about z) of a pose's pelvis."""
+    f = pose.root_R[:, 1]
+    return float(np.arctan2(-f[0], f[1]))
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def score_fit(tracker, obs, pose):
+    """(score, median residual px, near fraction, coverage): score = coverage + near fraction."""
+    med, frac, cov, _ = tracker.evaluate(obs, pose)
+    return cov + frac, med, frac, cov
+
+
+def _hier_fit(tracker, obs, pose, levels, iters):
+    for free in levels:
+        pose, _ = tracker.fit(obs, pose, free=free, iters=iters, prior_pose=pose)
+    return pose
+
+
+def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None):
+    """Fit the model at each yaw (root, then first hierarchy level), then the ``keep``
+    best through the whole hierarchy.  Returns list of (score, med, frac, cov, yaw, pose),
+    best first (the first ``keep`` entries are the fully fitted ones)."""
+    cand = []
+    for yaw in yaws:
+        p = a_pose(tracker.skel, root_xy, floor, yaw)
+        if start_angles is not None:
+            p.angles = np.array(start_angles, float)
+        p = _hier_fit(tracker, obs, p, (ROOT_ONLY, LEVEL1), iters)
+        cand.append(score_fit(tracker, obs, p) + (float(yaw), p))
+    cand.sort(key=lambda c: -c[0])
+    full = []
+    for c in cand[:keep]:
+        p = _hier_fit(tracker, obs, c[-1], HIERARCHY[1:], iters)
+        full.append(score_fit(tracker, obs, p) + (c[4], p))
+    full.sort(key=lambda c: -c[0])
+    return full + cand[keep:]
+
+
+# ============================================================================ lengths from images
+
+def rebody(skel, body):
+    """The cones of ``body`` (a, b, taper, offsets in x/y) on the segments of ``skel``:
+    heights and base positions follow the new segment lengths (core.body.make_body's
+    layout)."""
+    model = 24 if len(body) > 17 else 17
+    nb = bd.make_body(skel, model)
+    taper = body.taper
+    nb.a, nb.b = body.a.copy(), body.b.copy()
+    nb.k = (taper - 1) / nb.h
+    return nb
+
+
+#: length parameters refined from the images (the others follow)
+IMAGE_LENGTHS = ("thigh", "shin", "upper_arm", "forearm", "spine", "shoulder_width", "hip_width")
+
+
+def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rng=None, prior=0.3):
+    """Chamfer fit of segment lengths jointly with the poses of one or more frames.
+
+    Residuals: the tracker's chamfer cost of every frame (fixed random subsets within an
+    iteration) + a weak prior ``prior`` (per cm... see below) tying lengths to their start.
+    Length columns by central differences (the skeleton and the cone layout are rebuilt),
+    pose columns analytic.  The prior weight is ``prior`` per centimetre relative to the
+    start, so lengths the images do not constrain stay put.  Returns (skel, body, poses).
+    """
+    rng = rng or np.random.default_rng(0)
+    skel, body = tracker.skel, tracker.body
+    base = dict(skel.lengths)
+    p = params_from_lengths(base)
+    p0 = p.copy()
+    sel = np.array([LENGTH_PARAMS.index(n) for n in params])
+    cfg = tracker.cfg.cost
+    F, D, P = len(obs_frames), sk.N_DOF, len(sel)
+
+    def costs(pv):
+        s = sk.Skeleton.from_lengths(lengths_from_params(pv, base))
+        b = rebody(s, body)
+        return s, b, [ChamferCost(s, b, ob, cfg) for ob in obs_frames]
+
+    def resid(pv, xs, subsets, jac=False):
+        s, b, cs = costs(pv)
+        rs, Js = [], []
+        for c, sub, pose, x in zip(cs, subsets, poses, xs):
+            c.subsets = sub
+            ev = c(pose, x, jac=jac)
+            rs.append(ev.r)
+            Js.append(ev.J)
+        rs.append(prior * 100 * (pv[sel] - p0[sel]))
+        return np.concatenate(rs), Js
+
+    xs = [np.zeros(D) for _ in range(F)]
+    lam = 1e-2
+    for _ in range(iters):
+        _, _, cs = costs(p)
+        subsets = []
+        for c in cs:
+            c.draw_subsets(rng)
+            subsets.append(c.subsets)
+        r, Js = resid(p, xs, subsets, jac=True)
+        n = len(r)
+        J = np.zeros((n, P + F * D))
+        row = 0
+        for f, Jf in enumerate(Js):
+            J[row:row + len(Jf), P + f * D:P + (f + 1) * D] = Jf
+            row += len(Jf)
+        J[row:, :P] = prior * 100 * np.eye(P)
+        for i, pi in enumerate(sel):
+            e = np.zeros(len(p))
+            e[pi] = 2e-3
+            rp, _ = resid(p + e, xs, subsets)
+            rm_, _ = resid(p - e, xs, subsets)
+            if len(rp) == n and len(rm_) == n:
+                J[:row, i] = (rp - rm_)[:row] / 4e-3
+        A = J.T @ J
+        g = J.T @ r
+        dA = np.maximum(np.diag(A), 1e-9 * max(np.diag(A).max(), 1e-12))
+        f0 = float(r @ r)
+        ok = False
+        for _ in range(5):
+            step = np.linalg.solve(A + lam * np.diag(dA), -g)
+            pt = p.copy()
+            pt[sel] += np.clip(step[:P], -0.03, 0.03)
+            xt = [x + step[P + f * D:P + (f + 1) * D] for f, x in enumerate(xs)]
+            rt, _ = resid(pt, xt, subsets)
+            if len(rt) == n and rt @ rt < f0 or len(rt) != n and rt @ rt < f0 * len(rt) / n:
+                p, xs = pt, xt
+                lam = max(lam / 3, 1e-6)
+                ok = True
+                break
+            lam *= 4
+        if not ok:
+            break
+    s, b, _ = costs(p)
+    poses = [pose.apply(x) for pose, x in zip(poses, xs)]
+    tracker.skel, tracker.body = s, b
+    return s, b, poses
+
+
+# ============================================================================ the entry points
+
+def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
+                    size=True, lengths=True):
+    """Find, orient, pose and size the actor from one frame.
+
+    cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
+    images : optional list of (H, W, 3) BGR frames (the colour sizing stage needs them).
+    Returns (skel, body, pose, report dict).  Raises MocapInputError when it cannot
+    start (see the module docstring).
+    """
+    t0 = time.perf_counter()
+    cfg = config or TrackerConfig()
+    hull = visual_hull(cameras, [ob.sil for ob in obs])
+    if hull["height"] < 0.8 or hull["height"] > 2.6:
+        raise MocapInputError(f"automatic initialisation: the visual hull is {hull['height']:.2f} m tall "
+                              f"(expected a standing actor, 0.8-2.6 m): check silhouettes and calibration")
+    skel = sk.Skeleton.generic(hull["height"])
+    body = bd.make_body(skel, model)
+    tracker = Tracker(skel, body, cfg)
+    yaws = np.arange(n_yaws) * (2 * np.pi / n_yaws)
+    res = orientation_search(tracker, obs, hull["root_xy"], hull["floor"], yaws, keep=keep,
+                             iters=cfg.init_iter)
+    best = res[0]
+    pose = best[-1]
+    report = {"hull_height_m": hull["height"], "hull_floor_m": hull["floor"],
+              "hull_voxels": hull["n_voxels"], "root_xy": [float(v) for v in hull["root_xy"]],
+              "yaw_deg": float(np.degrees(best[4])),
+              "orientation_scores": [{"yaw_deg": float(np.degrees(c[4])), "score": float(c[0]),
+                                      "residual_px": float(c[1]), "coverage": float(c[3])} for c in res]}
+    # margin against the best fit facing a clearly different way (> 60 deg): neighbouring
+    # start yaws converge to the same basin and say nothing about the ambiguity
+    h0 = heading(pose)
+    other = [c for c in res[1:] if abs(_wrap(heading(c[-1]) - h0)) > np.radians(60)]
+    report["score_margin"] = float(best[0] - other[0][0]) if other else None
+    report["runner_up_yaw_deg"] = float(np.degrees(heading(other[0][-1]))) if other else None
+    if size:
+        frames = [(pose, obs, images if images is not None else [None] * len(obs))]
+        body, poses, info = size_body(tracker, frames, rounds=1, colour=images is not None)
+        pose = poses[0]
+        report["sizing"] = {"silhouette_scales": {k: float(v[0]) for k, v in info["silhouette_scales"].items()}}
+    if lengths:
+        skel, body, poses = refine_lengths(tracker, [obs], [pose])
+        pose = poses[0]
+        if size:
+            frames = [(pose, obs, images if images is not None else [None] * len(obs))]
+            body, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
+            pose = poses[0]
+    pose = _hier_fit(tracker, obs, pose, (ALL,), cfg.init_iter)
+    sc, med, frac, cov = score_fit(tracker, obs, pose)
+    report.update(score=float(sc), residual_px=float(med), near_fraction=float(frac), coverage=float(cov),
+                  segment_lengths_m={k: float(v) for k, v in tracker.skel.lengths.items()},
+                  seconds=time.perf_counter() - t0)
+    report["confident"] = bool(cov >= 0.8 and med <= cfg.lost_residual_px
+                               and (report["score_margin"] or 0) > 0.05)
+    if cov < MIN_COVERAGE or med > MAX_RESIDUAL_PX:
+        raise MocapInputError(f"automatic initialisation failed: best fit explains {100 * cov:.0f}% of the "
+                              f"actor's outline with a median residual of {med:.1f} px (need >= "
+                              f"{100 * MIN_COVERAGE:.0f}% and <= {MAX_RESIDUAL_PX:.0f} px); start the take "
+                              f"in an A-pose in view of the cameras or give --init-joints")
+    return tracker.skel, tracker.body, pose, report
+
+
+def reinitialise(tracker, obs, last_good_pose, yaw_offsets_deg=(0, 45, -45, 90, -90, 180), keep=2,
+                 try_generic=True):
+    """Recover a lost track: root re-found from the visual hull (else the last good
+    root), yaw searched around the last good heading, joint angles started from the last
+    good pose and (``try_generic``) from the generic A-pose, hierarchical fit.  Returns the best Pose
+    (the tracker's sizes are kept; its history is reset to that pose)."""
+    try:
+        hull = visual_hull([ob.cam for ob in obs], [ob.sil for ob in obs])
+        root_xy = hull["root_xy"]
+    except MocapInputError:
+        root_xy = last_good_pose.root_t[:2]
+    yaw0 = heading(last_good_pose)
+    yaws = yaw0 + np.radians(np.asarray(yaw_offsets_deg, float))
+    floor = last_good_pose.root_t[2] - (tracker.skel.lengths["thigh"] + tracker.skel.lengths["shin"]
+                                        + tracker.skel.lengths["ankle_height"])
+    best = None
+    for start in (last_good_pose.angles, None) if try_generic else (last_good_pose.angles,):
+        res = orientation_search(tracker, obs, root_xy, floor, yaws, keep=keep,
+                                 iters=tracker.cfg.init_iter, start_angles=start)
+        if best is None or res[0][0] > best[0]:
+            best = res[0]
+    tracker.history = [best[-1]]
+    return best[-1]
+
+
+def refine_model(tracker, obs_frames, poses, images=None, length_iters=6):
+    """Refine segment lengths and cone sizes over several tracked frames (where limbs bend,
+    joint positions become observable), alternating with pose fits (thesis §5.5.4).
+
+    obs_frames : list of per-frame CameraObs lists; poses : their tracked poses;
+    images : optional list of per-frame image lists (colour stage).  Updates the tracker's
+    skeleton and body; returns the refitted poses.
+    """
+    skel, body, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters)
+    frames = [(p, ob, ims if ims is not None else [None] * len(ob))
+              for p, ob, ims in zip(poses, obs_frames, images or [None] * len(poses))]
+    _, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
+    return poses
+
+
+def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
+                      refine_frames=8, keep_frames=4):
+    """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
+
+    The first ``refine_frames`` frames are tracked once with the single-frame model, the
+    model (lengths + cones) is refined over ``keep_frames`` of them spread over that span
+    (:func:`refine_model`), then the take is tracked from its first frame with the
+    refined, frozen model.  Yields ``(state, frame_index, FrameResult, joints (15, 3))``
+    as track_frames does; ``report`` (a dict, if given) receives the initialisation
+    report under ``"auto_init"``.
+    """
+    from .pipeline import TakeResult, background_models, observe
+    cfg = config or TrackerConfig()
+    frames = list(frames)
+    if not frames:
+        raise MocapInputError("automatic initialisation: empty frame range")
+    bgs = background_models(plates, sources, range(frames[0], frames[-1] + 1))
+    with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:
+        def load(fi):
+            images = [s.read(fi) for s in sources]
+            return images, observe(images, cameras, bgs, pool)
+
+        t0 = time.perf_counter()
+        images, obs = load(frames[0])
+        try:
+            skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg)
+        except MocapInputError as e:
+            raise MocapInputError(f"frame {frames[0]}: {e}") from e
+        tracker = Tracker(skel, body, cfg)
+        K = min(refine_frames, len(frames))
+        if K >= 3:
+            sel = sorted(set(np.linspace(0, K - 1, min(keep_frames, K)).round().astype(int).tolist()))
+            kept_obs, kept_img, kept_pose = [obs], [images], [pose0]
+            tracker.history = [pose0]
+            for n in range(1, K):
+                ims, ob = load(frames[n])
+                res = tracker.track(ob)
+                if n in sel:
+                    kept_obs.append(ob)
+                    kept_img.append(ims)
+                    kept_pose.append(res.pose)
+            poses = refine_model(tracker, kept_obs, kept_pose, kept_img)
+            pose0 = poses[0]
+            rep["refined_over_frames"] = [int(frames[i]) for i in sel]
+            rep["segment_lengths_m"] = {k: float(v) for k, v in tracker.skel.lengths.items()}
+            del kept_obs, kept_img
+        skel, body = tracker.skel, tracker.body
+        if report is not None:
+            report["auto_init"] = rep
+        rep["seconds_with_refinement"] = time.perf_counter() - t0
+        state = TakeResult(skel=skel, body=body, init_rms_m=None)
+        tracker = Tracker(skel, body, cfg)
+        for n, fi in enumerate(frames):
+            t0 = time.perf_counter()
+            if n == 0:
+                tracker.history = [pose0]
+                res = tracker._result(obs, pose0, 0)
+            else:
+                images, obs = load(fi)
+                res = tracker.track(obs)
+            res.seconds = time.perf_counter() - t0
+            kin = sk.forward_kinematics(skel, res.pose)
+            J = sk.joint_positions(skel, kin, TRC_JOINTS)
+            state.frames.append(fi)
+            state.poses.append(res.pose)
+            state.joints.append(J)
+            state.residual_px.append(res.residual_px)
+            state.near_fraction.append(res.near_fraction)
+            state.seconds.append(res.seconds)
+            if res.lost:
+                state.lost.append(fi)
+            yield state, fi, res, J

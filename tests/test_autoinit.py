@@ -1,0 +1,113 @@
+"""Automatic initialisation on a tiny studio take (4 cameras, 320x240, 3 frames, 1 sample):
+visual hull, orientation search + hierarchical fit + sizing, refusals, re-initialisation."""
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("bpy")
+
+from markerless_mocap.core import autoinit as ai  # noqa: E402
+from markerless_mocap.core import skeleton as sk  # noqa: E402
+from markerless_mocap.core.calib_io import load_calibration  # noqa: E402
+from markerless_mocap.core.errors import MocapInputError  # noqa: E402
+from markerless_mocap.core.joints import LIMB_JOINTS, TRC_JOINTS  # noqa: E402
+from markerless_mocap.core.pipeline import background_models, observe  # noqa: E402
+from markerless_mocap.core.tracker import Tracker  # noqa: E402
+from markerless_mocap.core.trc import read_trc  # noqa: E402
+from markerless_mocap.core.video import FrameSource, open_footage  # noqa: E402
+
+HEIGHT = 1.60
+
+
+@pytest.fixture(scope="module")
+def frame0(tmp_path_factory):
+    from markerless_mocap.studio.actor import ActorParams
+    from markerless_mocap.studio.take import make_take
+    d = str(tmp_path_factory.mktemp("autoinit") / "take")
+    make_take(d, motion="arms", n_cameras=4, resolution=(320, 240), frames=3, seed=1, samples=1,
+              actor=ActorParams(height=HEIGHT, girth=1.15))
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    src = open_footage([os.path.join(d, "videos", f"{c.name}.mp4") for c in cams], cams)
+    plates = [FrameSource(os.path.join(d, "plates", f"{c.name}.mp4")) for c in cams]
+    bgs = background_models(plates, src, range(1))
+    images = [s.read(0) for s in src]
+    obs = observe(images, cams, bgs)
+    gt = read_trc(os.path.join(d, "gt", "joints.trc"))["positions"][0]
+    for s in src + plates:
+        s.close()
+    return cams, images, obs, gt
+
+
+def _mpjpe(skel, pose, gt):
+    E = sk.joint_positions(skel, sk.forward_kinematics(skel, pose), TRC_JOINTS)
+    ii = [TRC_JOINTS.index(n) for n in LIMB_JOINTS]
+    return float(np.linalg.norm(E[ii] - gt[ii], axis=1).mean())
+
+
+def test_visual_hull(frame0):
+    cams, _, obs, gt = frame0
+    hull = ai.visual_hull(cams, [ob.sil for ob in obs])
+    assert abs(hull["height"] - HEIGHT) < 0.12
+    assert np.linalg.norm(hull["root_xy"] - gt[0, :2]) < 0.06
+    with pytest.raises(MocapInputError, match="1 camera"):
+        ai.visual_hull(cams, [obs[0].sil] + [np.zeros_like(ob.sil) for ob in obs[1:]])
+    # tiny specks in the corners of two views do not intersect in 3-D
+    specks = []
+    for i, ob in enumerate(obs):
+        s = np.zeros_like(ob.sil)
+        if i < 2:
+            s[:3, :3] = True if i == 0 else False
+            s[-3:, -3:] = i == 1
+        specks.append(s)
+    with pytest.raises(MocapInputError, match="do not intersect|empty"):
+        ai.visual_hull(cams, specks)
+
+
+def test_auto_initialise_and_reinitialise(frame0):
+    cams, images, obs, gt = frame0
+    skel, body, pose, rep = ai.auto_initialise(cams, obs, images=images, n_yaws=4, keep=1)
+    err = _mpjpe(skel, pose, gt)
+    assert err < 0.06, err
+    # facing: the left -> right direction of hips + shoulders matches the truth
+    E = sk.joint_positions(skel, sk.forward_kinematics(skel, pose), TRC_JOINTS)
+    ix = [TRC_JOINTS.index(n) for n in ("l_hip", "r_hip", "l_shoulder", "r_shoulder")]
+    side = lambda J: (J[ix[1]] - J[ix[0]] + J[ix[3]] - J[ix[2]])[:2]  # noqa: E731
+    a, b = side(E), side(gt)
+    assert np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))) < 20
+    for k in ("score_margin", "residual_px", "coverage", "confident", "hull_height_m"):
+        assert k in rep
+    assert rep["coverage"] > 0.7
+    # the actor's girth is 1.15: the sized limbs are wider than the generic ones
+    gen = ai.bd.make_body(skel)
+    i = body.index("l_thigh")
+    assert body.a[i] > gen.a[i]
+    # lost track: a pose 60 deg off and 25 cm away is recovered
+    tr = Tracker(skel, body)
+    bad = pose.copy()
+    bad.root_R = sk.rot_axis(2, np.radians(60)) @ bad.root_R
+    bad.root_t = bad.root_t + np.array([0.25, -0.1, 0.0])
+    assert _mpjpe(skel, bad, gt) > 0.15
+    p2 = ai.reinitialise(tr, obs, bad, yaw_offsets_deg=(0, -60), keep=1, try_generic=False)
+    assert _mpjpe(skel, p2, gt) < 0.07
+    assert tr.history and tr.history[-1] is p2
+
+
+def test_refuses_poor_fit(frame0):
+    cams, _, obs, _ = frame0
+    # silhouettes that are a filled block: the hull is a box, the model cannot explain it
+    blocks = []
+    for ob in obs:
+        s = np.zeros_like(ob.sil)
+        ys, xs = np.nonzero(ob.sil)
+        s[ys.min():ys.max(), xs.min():xs.max()] = True
+        blocks.append(s)
+    from markerless_mocap.core.features import chamfer_map
+    from markerless_mocap.core.pipeline import outside_distance, silhouette_contour
+    fake = []
+    for ob, s in zip(obs, blocks):
+        edges = s & ~np.roll(s, 1, 0) | s & ~np.roll(s, 1, 1) | s & ~np.roll(s, -1, 0) | s & ~np.roll(s, -1, 1)
+        fake.append(type(ob)(ob.cam, chamfer_map(edges, s), np.argwhere(edges)[:, ::-1].astype(float), s,
+                             silhouette_contour(s), outside_distance(s)))
+    with pytest.raises(MocapInputError, match="automatic initialisation failed"):
+        ai.auto_initialise(cams, fake, n_yaws=1, keep=1, size=False, lengths=False)
