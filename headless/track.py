@@ -91,10 +91,15 @@ def run(args):
                                    f"the camera is {cam.size[0]}x{cam.size[1]}")
             plates.append(src)
     frames = parse_frame_range(args.frames, sources[0].frame_count)
+    init_report = {}
     if args.init == "auto":
-        raise MocapInputError("--init auto is not available yet: give --init-joints FILE "
-                              "(joint centres of the first frame)")
-    _, joints = load_init_joints(args.init_joints, cameras)
+        from ..core.autoinit import auto_track_frames
+        tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
+                                    config=TrackerConfig(), report=init_report)
+    else:
+        _, joints = load_init_joints(args.init_joints, cameras)
+        tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
+                               config=TrackerConfig())
     fps = sources[0].fps or 30.0
 
     out = os.path.abspath(args.out)
@@ -104,15 +109,14 @@ def run(args):
     try:
         t0 = time.perf_counter()
         state = None
-        for state, fi, res, _ in track_frames(cameras, sources, frames, joints, plates=plates,
-                                              model=args.model, config=TrackerConfig()):
+        for state, fi, res, _ in tracked:
             if not args.quiet:
                 flag = " LOST" if res.lost else ""
                 print(f"frame {fi}: residual {res.residual_px:.2f} px, {res.seconds:.2f} s{flag}",
                       flush=True)
         wall = time.perf_counter() - t0
         report = write_take_outputs(state, tmp, fps, cameras, cameras[0].size,
-                                    extra_report={"wall_seconds": wall,
+                                    extra_report={**init_report, "wall_seconds": wall,
                                                   "calibration": os.path.abspath(calib[0]),
                                                   "videos": [os.path.abspath(v) for v in videos]})
         if not args.no_blend:
