@@ -34,7 +34,7 @@ from . import skeleton as sk
 from .cost import ChamferCost
 from .errors import MocapInputError
 from .joints import TRC_JOINTS
-from .sizing import LENGTH_PARAMS, SizingConfig, lengths_from_params, params_from_lengths, size_body
+from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, size_body
 from .tracker import ALL, HIERARCHY, LEVEL1, ROOT_ONLY, Tracker, TrackerConfig
 
 #: A-pose joint angles (radians) of the generic start
@@ -203,6 +203,40 @@ def rebody(skel, body):
     return nb
 
 
+def _fixed_layout(cost, ev, M):
+    """Scatter the rows ``M`` ((n,) or (n, D)) of a ChamferCost evaluation (made with
+    ``keep_projection=True``) into a fixed layout: one row per rim sample slot (zero where
+    the sample is not visible), the image -> model rows and the prior as they are.  So
+    that residual vectors of different skeletons (different visibility) can be
+    differenced (the trailing prior / collision / bound rows are compared as they are:
+    callers check the lengths match).  Returns None when the layout cannot be recovered."""
+    cfg = cost.cfg
+    out, pos = [], 0
+    for ci, (ob, (uv, vis)) in enumerate(zip(cost.obs, ev.projected)):
+        v = vis.ravel()
+        n = int(v.sum())
+        blocks = 1 + int(ob.outside_map is not None and cfg.w_outside > 0 and n > 0)
+        for _ in range(blocks):
+            full = np.zeros((v.size,) + M.shape[1:])
+            full[v] = M[pos:pos + n]
+            pos += n
+            out.append(full)
+        if blocks == 1:
+            out.append(np.zeros((v.size,) + M.shape[1:]))
+        if cost.subsets is not None:
+            for Y, *_ in cost.subsets[ci]:
+                m = len(Y)
+                full = np.zeros((m,) + M.shape[1:])
+                if n > 1:
+                    full[:] = M[pos:pos + m]
+                    pos += m
+                out.append(full)
+    if pos > len(M):
+        return None
+    out.append(M[pos:])          # prior, collision, bound terms: same length for the same pose DOFs
+    return np.concatenate(out)
+
+
 #: length parameters refined from the images (the others follow)
 IMAGE_LENGTHS = ("thigh", "shin", "upper_arm", "forearm", "spine", "shoulder_width", "hip_width")
 
@@ -210,11 +244,15 @@ IMAGE_LENGTHS = ("thigh", "shin", "upper_arm", "forearm", "spine", "shoulder_wid
 def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rng=None, prior=0.3):
     """Chamfer fit of segment lengths jointly with the poses of one or more frames.
 
-    Residuals: the tracker's chamfer cost of every frame (fixed random subsets within an
-    iteration) + a weak prior ``prior`` (per cm... see below) tying lengths to their start.
-    Length columns by central differences (the skeleton and the cone layout are rebuilt),
-    pose columns analytic.  The prior weight is ``prior`` per centimetre relative to the
-    start, so lengths the images do not constrain stay put.  Returns (skel, body, poses).
+    tracker : Tracker whose skeleton / body are refined (replaced on return);
+    obs_frames : list of per-frame CameraObs lists; poses : their poses.
+    Residuals: the tracker's chamfer cost of every frame (random image-point subsets
+    fixed within an iteration), laid out per rim-sample slot (:func:`_fixed_layout`) so
+    that different skeletons can be differenced, plus a prior of weight ``prior`` per
+    centimetre tying each length to its start (lengths the images do not constrain stay
+    put).  Length columns by central differences (+-2 mm: skeleton and cone layout
+    rebuilt, visibility recomputed), pose columns analytic; LM, length steps clipped to
+    3 cm.  Returns (skel, body, poses).
     """
     rng = rng or np.random.default_rng(0)
     skel, body = tracker.skel, tracker.body
@@ -235,9 +273,12 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
         rs, Js = [], []
         for c, sub, pose, x in zip(cs, subsets, poses, xs):
             c.subsets = sub
-            ev = c(pose, x, jac=jac)
-            rs.append(ev.r)
-            Js.append(ev.J)
+            ev = c(pose, x, jac=jac, keep_projection=True)
+            r = _fixed_layout(c, ev, ev.r)
+            if r is None:
+                return None, None
+            rs.append(r)
+            Js.append(_fixed_layout(c, ev, ev.J) if jac else None)
         rs.append(prior * 100 * (pv[sel] - p0[sel]))
         return np.concatenate(rs), Js
 
@@ -250,6 +291,8 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
             c.draw_subsets(rng)
             subsets.append(c.subsets)
         r, Js = resid(p, xs, subsets, jac=True)
+        if r is None:
+            break
         n = len(r)
         J = np.zeros((n, P + F * D))
         row = 0
@@ -262,7 +305,7 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
             e[pi] = 2e-3
             rp, _ = resid(p + e, xs, subsets)
             rm_, _ = resid(p - e, xs, subsets)
-            if len(rp) == n and len(rm_) == n:
+            if rp is not None and rm_ is not None and len(rp) == n and len(rm_) == n:
                 J[:row, i] = (rp - rm_)[:row] / 4e-3
         A = J.T @ J
         g = J.T @ r
@@ -275,7 +318,7 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
             pt[sel] += np.clip(step[:P], -0.03, 0.03)
             xt = [x + step[P + f * D:P + (f + 1) * D] for f, x in enumerate(xs)]
             rt, _ = resid(pt, xt, subsets)
-            if len(rt) == n and rt @ rt < f0 or len(rt) != n and rt @ rt < f0 * len(rt) / n:
+            if rt is not None and rt @ rt < f0:
                 p, xs = pt, xt
                 lam = max(lam / 3, 1e-6)
                 ok = True
@@ -385,7 +428,7 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6):
     images : optional list of per-frame image lists (colour stage).  Updates the tracker's
     skeleton and body; returns the refitted poses.
     """
-    skel, body, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters)
+    skel, body, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters, prior=0.05)
     frames = [(p, ob, ims if ims is not None else [None] * len(ob))
               for p, ob, ims in zip(poses, obs_frames, images or [None] * len(poses))]
     _, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
@@ -453,6 +496,8 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
                 images, obs = load(fi)
                 res = tracker.track(obs)
             res.seconds = time.perf_counter() - t0
+            if n == 0:      # the first frame carries the initialisation's cost
+                res.seconds += rep["seconds_with_refinement"]
             kin = sk.forward_kinematics(skel, res.pose)
             J = sk.joint_positions(skel, kin, TRC_JOINTS)
             state.frames.append(fi)
