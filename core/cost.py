@@ -30,17 +30,22 @@ class CostConfig:
     n_image_points: int = 100     #: image edge points drawn per camera per iteration
     n_contour_points: int = 150   #: silhouette-boundary points drawn per camera per iteration
     w_model: float = 1.0
-    w_image: float = 0.3          #: image edges (include clothing texture: weak, capped)
-    w_contour: float = 1.0        #: silhouette boundary points (reliable: strong, far cap)
+    w_image: float = 0.0          #: image edge points -> model (clothing texture edges mislead it: off by default)
+    w_contour: float = 0.5        #: silhouette boundary points (reliable, far cap)
     image_cap: float = 15.0       #: px: edge points further than this from the model are ignored
     contour_cap: float = 120.0    #: px: same for silhouette-boundary points
     contour_robust_px: float = 25.0  #: Cauchy scale for silhouette-boundary distances (px)
-    w_outside: float = 0.5        #: model samples outside the silhouette: distance to it
+    w_outside: float = 0.0        #: model samples outside the silhouette: distance to it (off: hurt on studio takes)
     outside_robust_px: float = 30.0
     image_segments: int = 3       #: straight pieces per projected rim for the image -> model distance
     w_prior: float = 2.0          #: per radian, on joint angles
     sliding: bool = True          #: use the sliding term B of the rim Jacobian
     w_bounds: float = 3.0         #: per radian outside SOFT_BOUNDS_DEG
+    #: weak pull of these segments' angles toward the upright rest pose (per radian): the
+    #: trunk leans little, clavicles and twists are weakly observed.  0 disables.
+    rest_prior: dict = field(default_factory=lambda: {
+        "abdomen": 1.0, "thorax": 1.0, "l_clavicle": 1.0, "r_clavicle": 1.0,
+        "l_upper_arm_twist": 0.3, "r_upper_arm_twist": 0.3, "l_thigh_twist": 0.3, "r_thigh_twist": 0.3})
     robust_px: float = 6.0        #: Cauchy scale of the distances (px); 0 = plain least squares
     #: weight of the model -> image samples of cones that rigid cones model poorly
     cone_weights: dict = field(default_factory=lambda: {
@@ -151,6 +156,8 @@ class ChamferCost:
             pm[sk.N_ROOT + k] *= self.cfg.prior_scale.get(sk.SEGMENT_NAMES[seg], 1.0)
         self.cone_w = np.array([self.cfg.cone_weights.get(n, 1.0) for n in body.names])
         self.lo, self.hi = soft_bounds()
+        self.rest_w = np.array([self.cfg.rest_prior.get(sk.SEGMENT_NAMES[seg], 0.0)
+                                for seg, _ in sk.ANGLE_DOFS])
         self.joint_targets = None      #: optional (segments (J,), positions (J, 3)) 3-D joint term
         self.collisions = collisions   #: optional core.collisions.CollisionModel (repulsion term)
         self.prior_w = pm * self.cfg.w_prior
@@ -254,6 +261,12 @@ class ChamferCost:
             rs.append(wj * (Pj - T).ravel())
             if jac:
                 Js.append(wj * kin.point_jacobian(Pj, segs).reshape(-1, sk.N_DOF))
+        if self.rest_w.any():
+            rs.append(self.rest_w * (pose.angles + x[sk.N_ROOT:]))
+            if jac:
+                Jr = np.zeros((sk.N_ANGLES, sk.N_DOF))
+                Jr[np.arange(sk.N_ANGLES), sk.N_ROOT + np.arange(sk.N_ANGLES)] = self.rest_w
+                Js.append(Jr)
         # soft anatomical bounds on the absolute angles
         if cfg.w_bounds > 0:
             ang = pose.angles + x[sk.N_ROOT:]

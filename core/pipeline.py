@@ -152,7 +152,8 @@ def track_frames(cameras, sources, frames, init_joints, plates=None, model=17, c
             t0 = time.perf_counter()
             images = [s.read(fi) for s in sources]
             obs = observe(images, cameras, bgs, pool)
-            res = tracker.initialise(obs, pose0, joints=init_joints) if n == 0 else tracker.track(obs)
+            res = (tracker.initialise(obs, pose0, joints=init_joints) if n == 0
+                   else tracker.track(obs, images))
             res.seconds = time.perf_counter() - t0
             kin = sk.forward_kinematics(skel, res.pose)
             J = sk.joint_positions(skel, kin, TRC_JOINTS)

@@ -161,7 +161,9 @@ class TrackerConfig:
     cost: CostConfig = field(default_factory=CostConfig)
     max_iter: int = 12
     init_iter: int = 10
-    prediction_damping: float = 0.7     #: constant-velocity prediction, damped
+    #: prediction = last pose + damping * last velocity; 0 (constant position) tracked the
+    #: studio takes best: the velocity of a noisy fit overshoots
+    prediction_damping: float = 0.0
     lost_residual_px: float = 6.0
     near_px: float = 3.0
     lost_fraction: float = 0.4
@@ -169,6 +171,7 @@ class TrackerConfig:
     lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
     seed: int = 0
     collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)
+    oriented_edges: bool = False    #: refine each frame on model-based oriented edges (slower)
 
 
 @dataclass
@@ -255,9 +258,36 @@ class Tracker:
         if self.collisions is not None:
             self.collisions.tolerate_overlaps(sk.forward_kinematics(self.skel, pose), self.body)
 
-    def track(self, obs):
+    def refine_oriented(self, obs, pose, images, iters=4):
+        """Model-based oriented edges (thesis §5.1.2.3): from the pose found with silhouettes
+        and standard edges, filter each camera's image along every projected visible rim with
+        the anisotropic Gaussian-derivative kernel, rebuild the chamfer maps from those edges
+        (+ silhouette boundary) and refit.  Local by construction, so it only refines."""
+        from .features import chamfer_map, oriented_edges
+        cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost)
+        ev = cost(pose, np.zeros(sk.N_DOF), jac=False, keep_projection=True)
+        new = []
+        for ob, img, (uv, vis) in zip(obs, images, ev.projected):
+            segs = []
+            for c in range(uv.shape[0]):
+                for r in range(2):
+                    k = np.nonzero(vis[c, r])[0]
+                    if len(k) >= 2:
+                        segs.append([uv[c, r, k[0]], uv[c, r, k[-1]]])
+            if not segs or ob.sil is None:
+                new.append(ob)
+                continue
+            edges = oriented_edges(img, np.array(segs))
+            new.append(type(ob)(ob.cam, chamfer_map(edges, ob.sil), np.stack(np.nonzero(edges)[::-1], 1).astype(float),
+                                ob.sil, ob.contour_points, ob.outside_map))
+        return self.fit(new, pose, iters=iters, prior_pose=pose)
+
+    def track(self, obs, images=None):
         pred = self.predict()
         pose, info = self.fit(obs, pred, prior_pose=pred)
+        if self.cfg.oriented_edges and images is not None:
+            pose, info2 = self.refine_oriented(obs, pose, images)
+            info = {**info, "iterations": info["iterations"] + info2["iterations"]}
         self.history = (self.history + [pose])[-3:]
         return self._result(obs, pose, info["iterations"])
 
