@@ -1,8 +1,8 @@
 """Automatic initialisation of a take: find, orient, pose and size the actor from the
 silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.md §8).
 
-1. **Visual hull** (:func:`visual_hull`): a voxel grid over the volume seen by >= 2
-   cameras, carved by the silhouettes (coarse 8 cm grid on dilated silhouettes, then
+1. **Visual hull** (:func:`visual_hull`): a voxel grid over the volume seen by >= 3
+   cameras (2 when only 2 have a silhouette), carved by the silhouettes (coarse 8 cm grid on dilated silhouettes, then
    a 3 cm grid around what survived; largest connected component).  Gives the floor
    (lowest voxel), the stature (hull height) and the root position (centroid of the
    voxels at hip height).  World is Z up (the calibration convention).
@@ -103,7 +103,9 @@ def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=Non
 
     dil = lambda s, r: None if s is None else cv2.dilate(s.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)  # noqa: E731
     g, _ = grid(np.r_[lo, z_range[0]], np.r_[hi, z_range[1]], coarse)
-    k = _carve(cameras, [dil(s, 6) for s in sils], g.reshape(-1, 3)).reshape(g.shape[:3])
+    # seen by >= 3 cameras when there are: two facing cameras alone leave long phantoms
+    mv = min(3, len(have))
+    k = _carve(cameras, [dil(s, 6) for s in sils], g.reshape(-1, 3), min_views=mv).reshape(g.shape[:3])
     lab, n = ndimage.label(k)
     if n == 0:
         raise MocapInputError("automatic initialisation: the silhouettes do not intersect in 3-D "
@@ -113,7 +115,7 @@ def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=Non
     lo3, hi3 = sel.min(0) - coarse, sel.max(0) + coarse
     g, axes = grid(lo3, hi3, fine)
     shape = g.shape[:3]
-    k = _carve(cameras, [dil(s, 1) for s in sils], g.reshape(-1, 3)).reshape(shape)
+    k = _carve(cameras, [dil(s, 1) for s in sils], g.reshape(-1, 3), min_views=mv).reshape(shape)
     lab, n = ndimage.label(k)
     if n == 0:
         raise MocapInputError("automatic initialisation: the visual hull is empty at 3 cm resolution")
@@ -420,15 +422,20 @@ def reinitialise(tracker, obs, last_good_pose, yaw_offsets_deg=(0, 45, -45, 90, 
     return best[-1]
 
 
-def refine_model(tracker, obs_frames, poses, images=None, length_iters=6):
+def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=0.3):
     """Refine segment lengths and cone sizes over several tracked frames (where limbs bend,
     joint positions become observable), alternating with pose fits (thesis §5.5.4).
 
     obs_frames : list of per-frame CameraObs lists; poses : their tracked poses;
-    images : optional list of per-frame image lists (colour stage).  Updates the tracker's
-    skeleton and body; returns the refitted poses.
+    images : optional list of per-frame image lists (colour stage); prior : length prior
+    per centimetre (see :func:`refine_lengths`).  Measured on studio takes: with a weak
+    prior (0.05) the chamfer trades thigh against shin and upper arm against forearm
+    (knee / elbow positions are poorly observed by contours when the limbs are nearly
+    straight) and the lengths got worse; the default 0.3 keeps them near the hull-scaled
+    generic proportions.  Updates the tracker's skeleton and body; returns the refitted
+    poses.
     """
-    skel, body, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters, prior=0.05)
+    skel, body, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters, prior=prior)
     frames = [(p, ob, ims if ims is not None else [None] * len(ob))
               for p, ob, ims in zip(poses, obs_frames, images or [None] * len(poses))]
     _, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
