@@ -337,12 +337,18 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
 # ============================================================================ the entry points
 
 def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
-                    size=True, lengths=True):
+                    size=True, lengths=False):
     """Find, orient, pose and size the actor from one frame.
 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
     images : optional list of (H, W, 3) BGR frames (the colour sizing stage needs them).
-    Returns (skel, body, pose, report dict).  Raises MocapInputError when it cannot
+    lengths : also refine segment lengths from the images (:func:`refine_lengths`).  Off
+        by default: on studio takes it traded thigh against shin by +-4 cm (knee position
+        barely observable from contours of straight legs), whereas the hull-scaled generic
+        proportions stayed within 3 cm.
+    Returns (skel, body, pose, report dict); ``report["alternative"]`` holds the best
+    pose facing a clearly different way (refitted with the sized model), or None -- a
+    Pose, pop it before serialising the report.  Raises MocapInputError when it cannot
     start (see the module docstring).
     """
     t0 = time.perf_counter()
@@ -354,6 +360,7 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     skel = sk.Skeleton.generic(hull["height"])
     body = bd.make_body(skel, model)
     tracker = Tracker(skel, body, cfg)
+    tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
     yaws = np.arange(n_yaws) * (2 * np.pi / n_yaws)
     res = orientation_search(tracker, obs, hull["root_xy"], hull["floor"], yaws, keep=keep,
                              iters=cfg.init_iter)
@@ -383,6 +390,8 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
             body, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
             pose = poses[0]
     pose = _hier_fit(tracker, obs, pose, (ALL,), cfg.init_iter)
+    report["alternative"] = (_hier_fit(tracker, obs, other[0][-1], HIERARCHY[2:], cfg.init_iter)
+                             if other else None)
     sc, med, frac, cov = score_fit(tracker, obs, pose)
     report.update(score=float(sc), residual_px=float(med), near_fraction=float(frac), coverage=float(cov),
                   segment_lengths_m={k: float(v) for k, v in tracker.skel.lengths.items()},
@@ -422,20 +431,22 @@ def reinitialise(tracker, obs, last_good_pose, yaw_offsets_deg=(0, 45, -45, 90, 
     return best[-1]
 
 
-def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=0.3):
+def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=0.3, lengths=True):
     """Refine segment lengths and cone sizes over several tracked frames (where limbs bend,
     joint positions become observable), alternating with pose fits (thesis §5.5.4).
 
     obs_frames : list of per-frame CameraObs lists; poses : their tracked poses;
     images : optional list of per-frame image lists (colour stage); prior : length prior
-    per centimetre (see :func:`refine_lengths`).  Measured on studio takes: with a weak
+    per centimetre (see :func:`refine_lengths`); lengths : refine lengths at all (else
+    only the cones; :func:`auto_track_frames` passes False).  Measured on studio takes: with a weak
     prior (0.05) the chamfer trades thigh against shin and upper arm against forearm
     (knee / elbow positions are poorly observed by contours when the limbs are nearly
     straight) and the lengths got worse; the default 0.3 keeps them near the hull-scaled
     generic proportions.  Updates the tracker's skeleton and body; returns the refitted
     poses.
     """
-    skel, body, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters, prior=prior)
+    if lengths:
+        _, _, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters, prior=prior)
     frames = [(p, ob, ims if ims is not None else [None] * len(ob))
               for p, ob, ims in zip(poses, obs_frames, images or [None] * len(poses))]
     _, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
@@ -443,13 +454,16 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
 
 
 def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
-                      refine_frames=8, keep_frames=4):
+                      refine_frames=16, keep_frames=4):
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
-    The first ``refine_frames`` frames are tracked once with the single-frame model, the
-    model (lengths + cones) is refined over ``keep_frames`` of them spread over that span
-    (:func:`refine_model`), then the take is tracked from its first frame with the
-    refined, frozen model.  Yields ``(state, frame_index, FrameResult, joints (15, 3))``
+    The first ``refine_frames`` frames are tracked once with the single-frame model, from
+    the best start and from the best start facing a clearly different way (front / back
+    are nearly indistinguishable in an A-pose when the shoes are lost from the
+    silhouettes); the hypothesis with the better mean score (coverage + near fraction)
+    over those frames is kept (``report["auto_init"]["facing_check"]``), its cones are
+    refined over ``keep_frames`` of them (:func:`refine_model`, lengths kept), then the
+    take is tracked from its first frame with the refined, frozen model.  Yields ``(state, frame_index, FrameResult, joints (15, 3))``
     as track_frames does; ``report`` (a dict, if given) receives the initialisation
     report under ``"auto_init"``.
     """
@@ -470,30 +484,52 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
             skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg)
         except MocapInputError as e:
             raise MocapInputError(f"frame {frames[0]}: {e}") from e
-        tracker = Tracker(skel, body, cfg)
+        alt = rep.pop("alternative", None)
         K = min(refine_frames, len(frames))
+        starts = [pose0] + ([alt] if (alt is not None and K >= 3) else [])
+        trackers = []
+        for p in starts:
+            t = Tracker(skel, body.copy(), cfg)
+            t.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
+            t.history = [p]
+            trackers.append(t)
         if K >= 3:
+            # track the first K frames from each facing hypothesis in lockstep: a flipped model
+            # must bend joints backwards to follow asymmetric motion and falls behind
             sel = sorted(set(np.linspace(0, K - 1, min(keep_frames, K)).round().astype(int).tolist()))
-            kept_obs, kept_img, kept_pose = [obs], [images], [pose0]
-            tracker.history = [pose0]
+            kept_obs, kept_img = [obs], [images]
+            kept_pose = [[p] for p in starts]
+            scores = [[score_fit(t, obs, p)[0]] for t, p in zip(trackers, starts)]
             for n in range(1, K):
                 ims, ob = load(frames[n])
-                res = tracker.track(ob)
+                for h, t in enumerate(trackers):
+                    res = t.track(ob, ims)
+                    scores[h].append(res.coverage + res.near_fraction)
+                    if n in sel:
+                        kept_pose[h].append(res.pose)
                 if n in sel:
                     kept_obs.append(ob)
                     kept_img.append(ims)
-                    kept_pose.append(res.pose)
-            poses = refine_model(tracker, kept_obs, kept_pose, kept_img)
+            means = [float(np.mean(sc)) for sc in scores]
+            h = int(np.argmax(means))
+            rep["facing_check"] = {"mean_scores": means, "chosen": "best" if h == 0 else "alternative",
+                                   "frames": K}
+            if h == 1:
+                rep["yaw_deg"] = float(np.degrees(heading(alt)))
+            tracker = trackers[h]
+            poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=False)
             pose0 = poses[0]
             rep["refined_over_frames"] = [int(frames[i]) for i in sel]
-            rep["segment_lengths_m"] = {k: float(v) for k, v in tracker.skel.lengths.items()}
             del kept_obs, kept_img
+        else:
+            tracker = trackers[0]
         skel, body = tracker.skel, tracker.body
         if report is not None:
             report["auto_init"] = rep
         rep["seconds_with_refinement"] = time.perf_counter() - t0
         state = TakeResult(skel=skel, body=body, init_rms_m=None)
         tracker = Tracker(skel, body, cfg)
+        tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
         for n, fi in enumerate(frames):
             t0 = time.perf_counter()
             if n == 0:
@@ -501,7 +537,7 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
                 res = tracker._result(obs, pose0, 0)
             else:
                 images, obs = load(fi)
-                res = tracker.track(obs)
+                res = tracker.track(obs, images)
             res.seconds = time.perf_counter() - t0
             if n == 0:      # the first frame carries the initialisation's cost
                 res.seconds += rep["seconds_with_refinement"]
