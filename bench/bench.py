@@ -3,8 +3,9 @@
     python bench/bench.py [--motions arms,walk,kick] [--cameras 4,6] [--resolution 800x600]
                           [--frames 40] [--cache cache/takes] [--json out/bench.json]
 
-For each motion a 6-camera take is rendered once (cached); the 4-camera rows use
-cameras 1, 2, 4, 5 of the same renders (two opposite pairs).  Prints, per motion,
+For each motion a 6-camera take is rendered once (cached, cameras every 60 degrees on a
+ring); the 4-camera rows use cameras 1, 2, 3, 5 of the same renders: any 4 of the 6 hold
+an opposite pair (whose silhouettes mirror each other), this subset holds only one.  Prints, per motion,
 camera count and resolution: MPJPE over the 12 limb joints (raw and after removing each
 joint's mean offset), mean bone-direction angle error, the fraction of frames not
 flagged lost, and the median seconds per frame with the machine's core count.
@@ -30,7 +31,7 @@ from markerless_mocap.core.pipeline import load_init_joints, track_frames  # noq
 from markerless_mocap.core.trc import read_trc  # noqa: E402
 from markerless_mocap.core.video import FrameSource, open_footage  # noqa: E402
 
-SUBSET4 = (0, 1, 3, 4)
+SUBSET4 = (0, 1, 2, 4)
 
 
 def ensure_take(cache, motion, resolution, frames, n_cameras=6):

@@ -133,16 +133,27 @@ def observe(images, cameras, bgs, pool=None):
     return list(pool.map(one, range(len(cameras))))
 
 
-def track_frames(cameras, sources, frames, init_joints, plates=None, model=17, config=None):
+def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
+                 skel=None, body=None, pose0=None):
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
-    ``state`` is the :class:`TakeResult` being filled (the same object every time), so
-    a consumer that stops early keeps what was tracked.
+    Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
+    the first pose fitted to them, and they stay in the first frame's fit) or from a given
+    ``skel``, ``body`` and ``pose0`` (e.g. an armature the artist sized and posed).
+    ``state`` is the :class:`TakeResult` being filled (the same object every time), so a
+    consumer that stops early keeps what was tracked.
     """
     cfg = config or TrackerConfig()
-    skel = fit_skeleton_to_joints(init_joints)
-    body = bd.make_body(skel, model)
-    pose0, rms = fit_pose_to_joints(skel, init_joints)
+    rms = None
+    if skel is None:
+        if init_joints is None:
+            raise ValueError("track_frames needs init_joints or skel + body + pose0")
+        skel = fit_skeleton_to_joints(init_joints)
+        pose0, rms = fit_pose_to_joints(skel, init_joints)
+    if body is None:
+        body = bd.make_body(skel, model)
+    if pose0 is None:
+        pose0, rms = fit_pose_to_joints(skel, init_joints)
     state = TakeResult(skel=skel, body=body, init_rms_m=rms)
     bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)

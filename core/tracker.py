@@ -172,6 +172,7 @@ class TrackerConfig:
     seed: int = 0
     collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)
     oriented_edges: bool = False    #: refine each frame on model-based oriented edges (slower)
+    recover: bool = True            #: hierarchical re-fit of frames flagged lost
 
 
 @dataclass
@@ -184,6 +185,7 @@ class FrameResult:
     seconds: float = 0.0
     coverage: float = 1.0         #: fraction of silhouette-boundary points near a visible model contour
     penetration_m: float = 0.0    #: deepest interpenetration between non-adjacent cones
+    recovered: bool = False       #: this frame was re-fitted after being flagged lost
 
 
 class Tracker:
@@ -194,6 +196,7 @@ class Tracker:
         self.cfg = config or TrackerConfig()
         self.rng = np.random.default_rng(self.cfg.seed)
         self.history = []        # absolute pose vectors of the last frames
+        self.last_good = None    # last pose not flagged lost
         self.collisions = None
         if self.cfg.collisions:
             from .collisions import CollisionModel
@@ -250,7 +253,9 @@ class Tracker:
                                   joints=joints)
             its += info["iterations"]
         self.history = [pose]
-        return self._result(obs, pose, its)
+        res = self._result(obs, pose, its)
+        self.last_good = pose
+        return res
 
     def tolerate_rest_overlaps(self, pose):
         """Record the overlaps the sized body has in ``pose`` (e.g. hands inside the thighs of a
@@ -288,8 +293,33 @@ class Tracker:
         if self.cfg.oriented_edges and images is not None:
             pose, info2 = self.refine_oriented(obs, pose, images)
             info = {**info, "iterations": info["iterations"] + info2["iterations"]}
-        self.history = (self.history + [pose])[-3:]
-        return self._result(obs, pose, info["iterations"])
+        res = self._result(obs, pose, info["iterations"])
+        if res.lost and self.cfg.recover:
+            res = self.recover(obs, res)
+        if not res.lost:
+            self.last_good = res.pose
+        self.history = (self.history + [res.pose])[-3:]
+        return res
+
+    def recover(self, obs, res):
+        """A frame flagged lost: re-fit hierarchically (root first, then down the chain) from
+        the last pose that was not lost, and keep whichever explains the images better
+        (score: unexplained silhouette outline + residual).  ``res.recovered`` tells."""
+        start = self.last_good if self.last_good is not None else self.history[-1]
+        pose = start
+        its = res.iterations
+        for free in HIERARCHY:
+            pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose)
+            its += info["iterations"]
+        alt = self._result(obs, pose, its)
+
+        def score(r):
+            return (1 - r.coverage) * 20 + r.residual_px + (0 if np.isfinite(r.residual_px) else 1e9)
+        if score(alt) < score(res):
+            alt.recovered = True
+            return alt
+        res.iterations = its
+        return res
 
     def _result(self, obs, pose, its):
         med, frac, cov, _ = self.evaluate(obs, pose)

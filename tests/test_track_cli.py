@@ -13,7 +13,7 @@ from markerless_mocap.core.trc import read_trc
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TAKE = os.path.join(ROOT, "data", "demo_take")
-CAMS = ("cam01", "cam02", "cam04", "cam05")
+CAMS = ("cam01", "cam02", "cam03", "cam05")
 
 
 def cli(*args, timeout=600):
