@@ -33,7 +33,6 @@ from . import body as bd
 from . import skeleton as sk
 from .cost import ChamferCost
 from .errors import MocapInputError
-from .joints import TRC_JOINTS
 from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, size_body
 from .tracker import ALL, HIERARCHY, LEVEL1, ROOT_ONLY, Tracker, TrackerConfig
 
@@ -467,7 +466,7 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     as track_frames does; ``report`` (a dict, if given) receives the initialisation
     report under ``"auto_init"``.
     """
-    from .pipeline import TakeResult, background_models, observe
+    from .pipeline import background_models, observe, track_frames
     cfg = config or TrackerConfig()
     frames = list(frames)
     if not frames:
@@ -527,28 +526,13 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
         if report is not None:
             report["auto_init"] = rep
         rep["seconds_with_refinement"] = time.perf_counter() - t0
-        state = TakeResult(skel=skel, body=body, init_rms_m=None)
-        tracker = Tracker(skel, body, cfg)
-        tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
-        for n, fi in enumerate(frames):
-            t0 = time.perf_counter()
-            if n == 0:
-                tracker.history = [pose0]
-                res = tracker._result(obs, pose0, 0)
-            else:
-                images, obs = load(fi)
-                res = tracker.track(obs, images)
-            res.seconds = time.perf_counter() - t0
-            if n == 0:      # the first frame carries the initialisation's cost
-                res.seconds += rep["seconds_with_refinement"]
-            kin = sk.forward_kinematics(skel, res.pose)
-            J = sk.joint_positions(skel, kin, TRC_JOINTS)
-            state.frames.append(fi)
-            state.poses.append(res.pose)
-            state.joints.append(J)
-            state.residual_px.append(res.residual_px)
-            state.near_fraction.append(res.near_fraction)
-            state.seconds.append(res.seconds)
-            if res.lost:
-                state.lost.append(fi)
-            yield state, fi, res, J
+    # track the take from its first frame with the refined, frozen model (the first frame
+    # is re-fitted hierarchically from the auto-initialised pose)
+    init_seconds = rep["seconds_with_refinement"]
+    for n, (state, fi, res, J) in enumerate(track_frames(cameras, sources, frames, plates=plates, model=model,
+                                                         config=cfg, skel=skel, body=body, pose0=pose0,
+                                                         bgs=bgs)):
+        if n == 0:      # the first frame carries the initialisation's cost
+            res.seconds += init_seconds
+            state.seconds[0] = res.seconds
+        yield state, fi, res, J

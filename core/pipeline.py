@@ -134,14 +134,15 @@ def observe(images, cameras, bgs, pool=None):
 
 
 def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
-                 skel=None, body=None, pose0=None):
+                 skel=None, body=None, pose0=None, bgs=None):
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
     the first pose fitted to them, and they stay in the first frame's fit) or from a given
     ``skel``, ``body`` and ``pose0`` (e.g. an armature the artist sized and posed).
     ``state`` is the :class:`TakeResult` being filled (the same object every time), so a
-    consumer that stops early keeps what was tracked.
+    consumer that stops early keeps what was tracked.  ``bgs``: background models already
+    learnt (one per camera), else they are learnt from the plates (or the take).
     """
     cfg = config or TrackerConfig()
     rms = None
@@ -155,7 +156,8 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     if pose0 is None:
         pose0, rms = fit_pose_to_joints(skel, init_joints)
     state = TakeResult(skel=skel, body=body, init_rms_m=rms)
-    bgs = background_models(plates, sources, frames)
+    if bgs is None:
+        bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)
     tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:

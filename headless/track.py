@@ -131,5 +131,6 @@ def run(args):
             s.close()
     print(f"tracked {report['frames']} frames from {len(cameras)} cameras in {report['seconds_total']:.1f} s "
           f"({report['seconds_per_frame']:.2f} s/frame), lost: {report['lost'] or 'none'}")
-    print(f"wrote {out}/take.blend, take.bvh, take.trc, report.json", file=sys.stdout)
+    names = ("take.bvh", "take.trc", "report.json") if args.no_blend else ("take.blend", "take.bvh", "take.trc", "report.json")
+    print(f"wrote {', '.join(os.path.join(out, n) for n in names)}", file=sys.stdout)
     return 0
