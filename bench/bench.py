@@ -60,6 +60,7 @@ def run_one(take, cam_idx, frames=None, config=None):
     est = np.array(state.joints)
     s = evaluate.summary(est, gt["positions"][list(rng)], state.lost)
     s.update(seconds_per_frame=float(np.median(state.seconds)), wall_seconds=wall,
+             max_penetration_m=float(max(state.penetration_m)) if state.penetration_m else 0.0,
              lost=state.lost, cameras=len(cams), resolution=list(cams[0].size))
     return s
 
@@ -72,7 +73,11 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--cache", default=os.path.join(ROOT, "cache", "takes"))
     ap.add_argument("--json", default=os.path.join(ROOT, "out", "bench.json"))
+    ap.add_argument("--ablation", action="store_true",
+                    help="4-camera runs with each robustness extension switched off / on")
     a = ap.parse_args(argv)
+    if a.ablation:
+        return ablation(a)
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
     rows = []
     for motion in a.motions.split(","):
@@ -97,6 +102,29 @@ def main(argv=None):
     os.makedirs(os.path.dirname(a.json), exist_ok=True)
     from markerless_mocap.core.fileio import atomic_write_text
     atomic_write_text(a.json, json.dumps(rows, indent=1))
+    return 0
+
+
+ABLATION = (
+    ("default (collisions on, recovery on)", {}),
+    ("collisions off", {"collisions": False}),
+    ("lost-frame recovery off", {"recover": False}),
+    ("+ oriented-edge refinement", {"oriented_edges": True}),
+)
+
+
+def ablation(a):
+    """What each extension contributes: the same takes with one switch changed."""
+    from markerless_mocap.core.tracker import TrackerConfig
+    res = tuple(int(v) for v in a.resolution.lower().split("x"))
+    print("| motion | variant | MPJPE (mm) | wrist+ankle (mm) | frames lost | max penetration (cm) | s/frame |")
+    print("|---|---|---|---|---|---|---|")
+    for motion in a.motions.split(","):
+        take = ensure_take(a.cache, motion, res, a.frames)
+        for name, kw in ABLATION:
+            s = run_one(take, SUBSET4, config=TrackerConfig(**kw))
+            print(f"| {motion} | {name} | {s['mpjpe_mm']:.1f} | {s['wrist_ankle_mm']:.1f} | {len(s['lost'])} | "
+                  f"{100 * s['max_penetration_m']:.1f} | {s['seconds_per_frame']:.2f} |", flush=True)
     return 0
 
 

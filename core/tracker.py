@@ -173,6 +173,7 @@ class TrackerConfig:
     collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)
     oriented_edges: bool = False    #: refine each frame on model-based oriented edges (slower)
     recover: bool = True            #: hierarchical re-fit of frames flagged lost
+    size_from_silhouettes: bool = True   #: scale cone girths to the silhouettes on the first frame
 
 
 @dataclass
