@@ -39,6 +39,10 @@ def add_arguments(p):
     p.add_argument("--model", type=int, choices=(17, 24), default=17, help="body model (primitives)")
     p.add_argument("--units", choices=("auto", "m", "mm"), default="auto")
     p.add_argument("--no-blend", action="store_true", help="skip writing take.blend")
+    p.add_argument("--oriented-edges", action="store_true",
+                   help="refine every frame on model-based oriented edges (more accurate, about 0.2 s/frame slower)")
+    p.add_argument("--no-collisions", action="store_true", help="no repulsion between cones in the fit")
+    p.add_argument("--no-sizing", action="store_true", help="keep the generic cone girths (no silhouette sizing)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -65,6 +69,12 @@ def _footage_arg(values, cameras, what):
         raise FootageError(f"--{what}: {len(values)} given for {len(cameras)} cameras "
                            f"({', '.join(c.name for c in cameras)})")
     return list(values)
+
+
+def _config(args):
+    return TrackerConfig(oriented_edges=getattr(args, "oriented_edges", False),
+                         collisions=not getattr(args, "no_collisions", False),
+                         size_from_silhouettes=not getattr(args, "no_sizing", False))
 
 
 def run(args):
@@ -95,11 +105,11 @@ def run(args):
     if args.init == "auto":
         from ..core.autoinit import auto_track_frames
         tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
-                                    config=TrackerConfig(), report=init_report)
+                                    config=_config(args), report=init_report)
     else:
         _, joints = load_init_joints(args.init_joints, cameras)
         tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
-                               config=TrackerConfig())
+                               config=_config(args))
     fps = sources[0].fps or 30.0
 
     out = os.path.abspath(args.out)
