@@ -167,17 +167,7 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
             obs = observe(images, cameras, bgs, pool)
             if n == 0:
                 res = tracker.initialise(obs, pose0, joints=init_joints)
-                if cfg.size_from_silhouettes:
-                    # size the cones to the actor's silhouettes on the first frame, then refit
-                    from .sizing import silhouette_width_sizing
-                    for _ in range(2):
-                        body, _ = silhouette_width_sizing(skel, tracker.body, [(res.pose, obs)])
-                        tracker.body = state.body = body
-                        if tracker.collisions is not None:
-                            from .collisions import CollisionModel
-                            tracker.collisions = CollisionModel(body)
-                            tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
-                        res = tracker.initialise(obs, res.pose, joints=init_joints)
+                state.body = tracker.body          # sized to the silhouettes (if configured)
             else:
                 res = tracker.track(obs, images)
             res.seconds = time.perf_counter() - t0

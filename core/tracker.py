@@ -247,7 +247,29 @@ class Tracker:
     def initialise(self, obs, pose, joints=None):
         """Hierarchical fit on the first frame, starting from ``pose`` (thesis fig 5.29-5.30):
         root only, then trunk and limb roots, then the rest.  ``joints`` (the init joints, if
-        the user gave them) stay in the fit as a 3-D term, so the first pose honours them."""
+        the user gave them) stay in the fit as a 3-D term, so the first pose honours them.
+
+        With ``size_from_silhouettes`` the cone girths are then scaled to the silhouettes
+        (``core.sizing.silhouette_width_sizing``) and the frame refitted, twice; the sized
+        body is ``self.body`` from then on (frozen for the take)."""
+        res = self._initialise(obs, pose, joints)
+        if self.cfg.size_from_silhouettes and any(ob.sil is not None for ob in obs):
+            from .sizing import silhouette_width_sizing
+            for _ in range(2):
+                body, _ = silhouette_width_sizing(self.skel, self.body, [(res.pose, obs)])
+                self.set_body(body)
+                res = self._initialise(obs, res.pose, joints)
+        return res
+
+    def set_body(self, body):
+        """Replace the cones (e.g. after sizing); the collision model follows."""
+        self.body = body
+        if self.collisions is not None:
+            from .collisions import CollisionModel
+            self.collisions = CollisionModel(body)
+            self.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
+
+    def _initialise(self, obs, pose, joints=None):
         its = 0
         for free in HIERARCHY:
             pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose,

@@ -182,7 +182,11 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
                     return
                 t0 = time.perf_counter()
                 obs = observe(inputs.read_images(sources, f), inputs.cameras, bgs, pool)
-                res = tracker.initialise(obs, pose0) if n == 0 else tracker.track(obs)
+                if n == 0:
+                    res = tracker.initialise(obs, pose0)
+                    state.body = tracker.body      # cones sized to the silhouettes (if configured)
+                else:
+                    res = tracker.track(obs)
                 res.seconds = time.perf_counter() - t0
                 J = sk.joint_positions(skel, sk.forward_kinematics(skel, res.pose), TRC_JOINTS)
                 state.frames.append(int(f))
