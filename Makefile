@@ -22,7 +22,7 @@ demo: env
 	$(PY) cli.py demo --out out
 
 bench: env
-	$(PY) bench/bench.py
+	$(PY) bench/bench.py $(BENCH_ARGS)
 
 extension: env
 	$(PY) tools/build_extension.py

@@ -86,6 +86,10 @@ def plot_series(series, labels, size=(900, 320), title="", ylabel="", colors=Non
         cv2.putText(img, f"{v:.1f}", (5, Y(v) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (80, 80, 80), 1)
     for m in marks:
         cv2.line(img, (X(m), T), (X(m), h - B), (200, 200, 255), 3)
+    step = max(1, int(np.ceil(n / 10)))
+    for i in range(0, n, step):
+        cv2.line(img, (X(i), h - B), (X(i), h - B + 4), (80, 80, 80), 1)
+        cv2.putText(img, str(i), (X(i) - 6, h - B + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (80, 80, 80), 1)
     for s, col, lab in zip(series, colors, labels):
         s = np.asarray(s, float)
         pts = [(X(i), Y(v)) for i, v in enumerate(s) if np.isfinite(v)]
@@ -93,7 +97,7 @@ def plot_series(series, labels, size=(900, 320), title="", ylabel="", colors=Non
             cv2.line(img, p0, p1, col, 2, cv2.LINE_AA)
     for k, (col, lab) in enumerate(zip(colors, labels)):
         cv2.putText(img, lab, (L + 10 + 220 * k, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, col, 1, cv2.LINE_AA)
-    cv2.putText(img, title, (L, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, title + "  (x: frame)", (L, h - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, ylabel, (5, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
