@@ -2,18 +2,25 @@
 
 For a pose displacement ``x`` (44,) the residual vector stacks, over cameras c:
 
-* model -> image: ``w_m * D_c(u_i)`` for every *visible* rim sample i (eq 5.14), with
+* model -> image: ``w_m * rho(D_c(u_i))`` for every *visible* rim sample i (eq 5.14), with
   D_c the chamfer map (distance to the nearest edge + distance to the silhouette
   boundary) read bilinearly; d u_i / dx = J_I (A + B) J_H (eq 4.42);
-* image -> model: ``w_i * d_c(y_j)`` for a random subset of image edge points y_j,
-  d the distance to the nearest projected visible rim segment (eq 5.18), truncated at
-  ``image_cap`` px (a point that far from the model is clutter, not body);
-* a weak prior ``w_p * (x - x_prior)`` on the joint angles (not on the root), which
-  keeps DOFs the images do not constrain (twists, wrists) where the prediction put them.
+* image -> model (eq 5.18): for random subsets, re-drawn every LM iteration, of the
+  silhouette-boundary points (and, optionally, of the image edge points), the distance
+  to the nearest projected visible rim segment, truncated at a cap (a point that far from
+  the model is clutter, not body);
+* optionally model samples outside the silhouette (distance to it);
+* a weak prior ``w_p * (x - x_prior)`` on the joint angles (not on the root), a weak pull
+  of the trunk, clavicles and twists toward upright, and hinge penalties outside generous
+  anatomical bounds: DOFs the images do not constrain stay where they should;
+* optionally the collision repulsion (core.collisions) and 3-D joint targets (the init
+  joints on the first frame).
 
-Visibility is recomputed at every evaluation but treated as constant for the
-derivative (it is piecewise constant).  Each camera's terms are normalised by its
-sample count so that cameras weigh the same whatever the actor's size in them.
+``rho`` is a Cauchy robust loss (``robust``).  Visibility is recomputed at every
+evaluation but treated as constant for the derivative (it is piecewise constant).  Each
+camera's terms are normalised by its sample count so that cameras weigh the same
+whatever the actor's size in them.  Default weights were chosen by measurement on the
+studio takes (see README); the thesis leaves them open.
 """
 from dataclasses import dataclass, field
 
