@@ -33,7 +33,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty
 
-from ..blender import anim_export
+from ..blender import anim_export, armature
 from ..blender import body_io
 from ..blender import cameras as rig_cameras
 from ..blender import footage as bfootage
@@ -242,6 +242,7 @@ class TrackJob:
     error: object = None
     done: bool = False
     started: float = 0.0
+    sized_body: object = None      #: cones sized to the silhouettes on the first frame
 
     @property
     def total(self):
@@ -258,6 +259,8 @@ class TrackJob:
         try:
             for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
                                                self.pose0, self.config, self.cancel_event):
+                if len(state.frames) == 1 and state.body is not self.body:
+                    self.queue.put(("body", state.body))
                 self.queue.put(("frame", f, res.pose, float(res.residual_px), bool(res.lost)))
                 if self.step_hook is not None:
                     self.step_hook(self, len(state.frames))
@@ -290,6 +293,8 @@ class TrackJob:
                 if lost:
                     self.lost.append(f)
                 n += 1
+            elif item[0] == "body":
+                self.sized_body = item[1]
             elif item[0] == "error":
                 self.error = (item[1], item[2])
             else:
@@ -363,6 +368,10 @@ def finish_job(scene, job):
     obj["mocap_residual"] = float(res[order][0])
     anim_export.write_curve(anim_export.ensure_fcurves(act, obj), '["mocap_residual"]', 0,
                             np.asarray(frames, float), res[order], group="Mocap")
+    if job.sized_body is not None:
+        # the cone sizes the fit used (sized to the silhouettes) go back on the bones and meshes
+        armature.store_body(obj, job.sized_body)
+        body_io.update_cone_meshes(obj)
     act["mocap_frames"] = [int(f) for f in frames]
     act["mocap_lost"] = [int(f) for f in sorted(job.lost)]
     return act

@@ -178,3 +178,21 @@ def test_frame_ranges_text():
     assert frame_ranges_text([]) == ""
     assert frame_ranges_text([40, 12, 13, 14, 15]) == "12-15, 40"
     assert frame_ranges_text([3, 5]) == "3, 5"
+
+
+def test_track_writes_the_sized_cones_back_to_the_armature(ready):
+    """The fit sizes the cones to the silhouettes on the first frame; afterwards the bones
+    and the cone meshes carry those sizes (what the artist sees is what was fitted)."""
+    from markerless_mocap.blender import body_io
+    obj = ready.mocap.body_object
+    _, before, _ = body_io.read_model(obj)
+    verts_before = {ch.name: len(ch.data.vertices) and ch.data.vertices[0].co.length
+                    for ch in obj.children if "mocap_cone" in ch}
+    assert bpy.ops.mocap.track() == {'FINISHED'}
+    _, after, _ = body_io.read_model(obj)
+    assert after.names == before.names
+    assert not np.allclose(after.a, before.a)            # girths were sized
+    np.testing.assert_allclose(after.h, before.h)        # lengths were not
+    verts_after = {ch.name: ch.data.vertices[0].co.length for ch in obj.children if "mocap_cone" in ch}
+    assert any(abs(verts_after[k] - verts_before[k]) > 1e-6 for k in verts_after)
+
