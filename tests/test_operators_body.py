@@ -17,7 +17,6 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import _pkgalias  # noqa: E402
 
 from markerless_mocap.core import skeleton as sk  # noqa: E402
 from markerless_mocap.core.calib_io import load_calibration  # noqa: E402
@@ -50,25 +49,8 @@ def tiny_take():
 
 
 @pytest.fixture(scope="module")
-def addon():
-    mod = _pkgalias.load_addon()
-    if not mod.MOCAP_FH_calibration.is_registered:
-        mod.register()
-    try:
-        yield mod
-    finally:
-        mod.unregister()   # bpy as a module deadlocks at exit while classes stay registered
-
-
-@pytest.fixture(scope="module")
 def take(addon):
     return tiny_take()
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    return bpy.context.scene
 
 
 @pytest.fixture

@@ -1,6 +1,5 @@
 """mocap.import_footage (tiny mp4s written by OpenCV), footage matching, and the panels'
 draw code against a recording stub layout, in background Blender (bpy module)."""
-import os
 
 import cv2
 import numpy as np
@@ -8,28 +7,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import _pkgalias  # noqa: E402
 
 from markerless_mocap.core import calib_io  # noqa: E402
 from markerless_mocap.core.camera import Camera  # noqa: E402
 from markerless_mocap.core.errors import FootageError  # noqa: E402
 
 W, H = 64, 48
-
-
-@pytest.fixture(scope="module")
-def addon():
-    mod = _pkgalias.load_addon()
-    if not mod.MOCAP_FH_calibration.is_registered:
-        mod.register()
-    yield mod
-    mod.unregister()   # bpy as a module deadlocks at exit while classes stay registered
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    return bpy.context.scene
 
 
 def _write_rig(path, names=("camA", "camB")):

@@ -6,7 +6,6 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import _pkgalias  # noqa: E402
 
 from markerless_mocap.core import calib_io  # noqa: E402
 
@@ -17,22 +16,6 @@ NO_ROT = os.path.join(DATA, "missing_rotation.toml")
 ANIPOSE_MM = os.path.join(DATA, "anipose_mm.toml")
 INTRI = os.path.join(DATA, "easymocap", "intri.yml")
 EXTRI = os.path.join(DATA, "easymocap", "extri.yml")
-
-
-@pytest.fixture(scope="module")
-def addon():
-    mod = _pkgalias.load_addon()
-    if not mod.MOCAP_FH_calibration.is_registered:
-        mod.register()
-    yield mod
-    # bpy as a module deadlocks at exit while classes stay registered: always unregister.
-    mod.unregister()
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    return bpy.context.scene
 
 
 def _rig_cameras():

@@ -8,31 +8,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-import _pkgalias  # noqa: E402
 
 from test_operators_body import tiny_take  # noqa: E402  (shared tiny take, rendered once)
 
 
 @pytest.fixture(scope="module")
-def addon():
-    mod = _pkgalias.load_addon()
-    if not mod.MOCAP_FH_calibration.is_registered:
-        mod.register()
-    try:
-        yield mod
-    finally:
-        mod.unregister()   # bpy as a module deadlocks at exit while classes stay registered
-
-
-@pytest.fixture(scope="module")
 def take(addon):
     return tiny_take()
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    return bpy.context.scene
 
 
 @pytest.fixture
