@@ -3,8 +3,11 @@
 A reader never sees a half-written file, and a failure leaves any previous file intact.
 """
 import contextlib
+import json
 import os
 import tempfile
+
+from .errors import MocapInputError
 
 
 @contextlib.contextmanager
@@ -40,3 +43,15 @@ def atomic_write_bytes(path, data):
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
+
+
+def read_json(path, what="file"):
+    """Parse a JSON file; a missing, unreadable or malformed file raises MocapInputError
+    naming ``what`` and the path."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except OSError as e:
+        raise MocapInputError(f"cannot read {what} {path}: {e.strerror}") from e
+    except json.JSONDecodeError as e:
+        raise MocapInputError(f"{what} {path} is not valid JSON: {e}") from e

@@ -19,7 +19,7 @@ from .bvh import hanim_from_world, write_bvh
 from .cost import CameraObs
 from .errors import MocapInputError
 from .features import BackgroundModel, compute_features
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
 from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints
 from .trc import write_trc
@@ -31,13 +31,7 @@ def load_init_joints(path, cameras=None):
     Returns (frame, joints dict in metres).  Checks the required joints and that every
     joint projects inside at least one camera's image (names the joint otherwise).
     """
-    try:
-        with open(path, encoding="utf-8") as f:
-            d = json.load(f)
-    except OSError as e:
-        raise MocapInputError(f"cannot read init joints file {path}: {e.strerror}") from e
-    except json.JSONDecodeError as e:
-        raise MocapInputError(f"init joints file {path} is not valid JSON: {e}") from e
+    d = read_json(path, "init joints file")
     if not isinstance(d, dict) or not isinstance(d.get("joints"), dict):
         raise MocapInputError(f'init joints file {path}: expected {{"frame": 0, "units": "m", "joints": {{...}}}}')
     scale = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}.get(str(d.get("units", "m")).lower())

@@ -50,7 +50,7 @@ from . import skeleton as sk
 from .cost import visible_rim_samples
 from .errors import MocapInputError
 from .features import bilinear
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, read_json
 
 # ============================================================================ skeleton from joints
 
@@ -198,13 +198,7 @@ def save_body_model(path, skel, body, extra=None):
 
 def load_body_model(path):
     """Read a file written by :func:`save_body_model` -> (Skeleton, Body)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            d = json.load(f)
-    except OSError as e:
-        raise MocapInputError(f"cannot read body model {path}: {e.strerror}") from e
-    except json.JSONDecodeError as e:
-        raise MocapInputError(f"body model {path} is not valid JSON: {e}") from e
+    d = read_json(path, "body model")
     if not isinstance(d, dict) or d.get("format") != "markerless_mocap.body_model":
         raise MocapInputError(f"{path} is not a body model file (format markerless_mocap.body_model)")
     try:
