@@ -25,8 +25,23 @@ itself a * mu_k with the brightness a uniform in ``shadow_range`` = [0.4, 1.15]:
 integrating a out (Laplace, exact for a inside the range) gives a 2-D Gaussian
 on the chroma distortion |I - a* mu_k| (a* = I.mu_k / |mu_k|^2 clipped to the
 range) times 1 / (|mu_k| (a_hi - a_lo)).  So a darker pixel of the same chroma
-is background (shadow), a pixel of another chroma is foreground.  Limitation:
-an actor wearing a darker shade of the background colour is taken for shadow.
+is background (shadow), a pixel of another chroma is foreground.
+
+That alone takes an actor wearing a darker shade of the background colour (brown
+trousers on a wooden floor) for shadow.  A cast shadow dims the background but keeps
+its texture, the actor hides it, so (``shadow_texture=True``) the shadow hypothesis is
+weighted per pixel by how well the image's local texture still matches the
+background's (``shadow_plausibility``): the grey image is first divided by its
+shading, the ratio I / B median-filtered over the window (a median keeps a shadow's
+border sharp, so a window straddling the border still compares like with like); then
+the normalised cross-correlation of that with the grey background B over a (2r+1)^2
+window (r = ``texture_radius``) is mapped linearly from 0 at ``ncc_range[0]`` to 1 at
+``ncc_range[1]``.  Where the dimmed background texture is too weak to measure against
+noise (shading ratio times the window's standard deviation of B below
+``texture_min_std`` grey levels, or below ``texture_noise_factor`` times the plate's own
+grey-level noise, its temporal standard deviation over the plate frames) there is
+nothing to compare and the weight stays 1:
+there a dark actor of the background's chroma is still taken for shadow.
 
 Silhouette (``silhouette``)
 ---------------------------
@@ -91,13 +106,17 @@ class BackgroundModel:
     (pi_fg), n_iter (EM iterations), min_weight: a component explaining less than
     this fraction of the plate frames is dropped (weight 0) -- so something that
     crossed the plate in one frame, or an actor when the model is learnt from the
-    take itself, is not background.
+    take itself, is not background.  shadow_texture, texture_radius (px),
+    texture_min_std (grey levels), ncc_range, texture_noise_factor: the texture test that keeps a dark
+    actor of the background's chroma from passing for shadow (module docstring).
     After ``fit``: ``means`` (K, H, W, 3) float32, ``sigmas`` (K, H, W) float32,
     ``weights`` (K, H, W) float32.
     """
 
     def __init__(self, n_components=2, sigma_floor=4.0, shadow_range=(0.4, 1.15),
-                 shadow_prior=0.5, fg_prior=0.5, n_iter=8, min_weight=0.2):
+                 shadow_prior=0.5, fg_prior=0.5, n_iter=8, min_weight=0.2,
+                 shadow_texture=True, texture_radius=4, texture_min_std=1.5, ncc_range=(0.3, 0.7),
+                 texture_noise_factor=1.5):
         self.n_components = int(n_components)
         self.sigma_floor = float(sigma_floor)
         self.shadow_range = (float(shadow_range[0]), float(shadow_range[1]))
@@ -105,6 +124,12 @@ class BackgroundModel:
         self.fg_prior = float(fg_prior)
         self.n_iter = int(n_iter)
         self.min_weight = float(min_weight)
+        self.shadow_texture = bool(shadow_texture)
+        self.texture_radius = int(texture_radius)
+        self.texture_min_std = float(texture_min_std)
+        self.ncc_range = (float(ncc_range[0]), float(ncc_range[1]))
+        self.texture_noise_factor = float(texture_noise_factor)
+        self.grey_noise = 0.0
         self.means = self.sigmas = self.weights = None
         self._cache = None
 
@@ -143,6 +168,13 @@ class BackgroundModel:
             wts[drop] = 0.0
             wts /= wts.sum(0, keepdims=True)
         self.weights = wts.reshape(K, h, w)
+        # the plate's own grey-level noise (temporal std, median over pixels): the texture
+        # test only trusts background texture clearly above it
+        if T > 1:
+            G = np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]).astype(np.float32)
+            self.grey_noise = float(np.median(G.std(axis=0, ddof=1)))
+        else:
+            self.grey_noise = 0.0
         self._cache = None
         return self
 
@@ -196,6 +228,7 @@ class BackgroundModel:
         II = I0 * I0 + I1 * I1 + I2 * I2
         pbg = np.zeros((h, w), np.float32)
         lo, hi = self.shadow_range
+        tex = self.shadow_plausibility(img) if self.shadow_texture else None
         for m0, m1, m2, mm, inv_mm, inv2v, c_dir, c_sh in self._cache:
             dot = I0 * m0
             dot += I1 * m1
@@ -209,11 +242,40 @@ class BackgroundModel:
             d2 *= inv2v
             c2 *= inv2v
             pbg += c_dir * cv2.exp(-d2)
-            pbg += c_sh * cv2.exp(-c2)
+            sh = c_sh * cv2.exp(-c2)
+            if tex is not None:
+                sh *= tex
+            pbg += sh
         u = np.float32(self.fg_prior * np.exp(_LOG_U))
         pbg *= np.float32(1.0 - self.fg_prior)
         pbg += u
         return (u / pbg).astype(np.float32)
+
+    def shadow_plausibility(self, img):
+        """float32 (H, W) in [0, 1]: does the background's texture survive in ``img``?
+
+        1 = as in a shadow (texture kept, or too faint to tell), 0 = hidden (the actor).
+        Shading-compensated normalised cross-correlation of the grey image with the grey
+        background (dominant component) over (2r+1)^2 windows (module docstring)."""
+        if self._cache is None:
+            self._prepare()
+        mB, sB, B, r = self._tex
+        k = (2 * r + 1,) * 2
+        g = cv2.cvtColor(_as_bgr(img), cv2.COLOR_BGR2GRAY).astype(np.float32)
+        # undo the shading first: the brightness ratio I / B median-filtered (a median keeps
+        # a shadow's border sharp), so a window straddling the border compares like with like
+        q = np.clip(g / np.maximum(B, 1.0) * 128.0, 1, 255).astype(np.uint8)
+        ratio = cv2.medianBlur(q, k[0]).astype(np.float32) / 128.0
+        g = g / ratio
+        mI = cv2.boxFilter(g, -1, k)
+        vI = cv2.boxFilter(g * g, -1, k) - mI * mI
+        cov = cv2.boxFilter(g * B, -1, k) - mI * mB
+        ncc = cov / (np.sqrt(np.maximum(vI, 1e-2)) * np.maximum(sB, 1e-3))
+        lo, hi = self.ncc_range
+        out = np.clip((ncc - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
+        faint = max(self.texture_min_std, self.texture_noise_factor * self.grey_noise)
+        out[np.minimum(ratio, 1.0) * sB < faint] = 1.0
+        return out
 
     def _prepare(self):
         """Per-component constants (float32 (H, W) planes) for foreground_probability."""
@@ -231,6 +293,15 @@ class BackgroundModel:
             f32 = lambda x: np.ascontiguousarray(x, np.float32)
             cache.append((m0, m1, m2, f32(mm), f32(1.0 / (mm + 1.0)), f32(0.5 / var),
                           f32(c_dir), f32(c_sh)))
+        # grey background (dominant component) and its window statistics, for the texture test
+        best = np.argmax(self.weights, axis=0)
+        mu = np.take_along_axis(self.means, best[None, ..., None], 0)[0]
+        B = cv2.cvtColor(np.clip(mu, 0, 255).astype(np.uint8), cv2.COLOR_BGR2GRAY).astype(np.float32)
+        r = self.texture_radius
+        k = (2 * r + 1,) * 2
+        mB = cv2.boxFilter(B, -1, k)
+        sB = np.sqrt(np.maximum(cv2.boxFilter(B * B, -1, k) - mB * mB, 0.0)).astype(np.float32)
+        self._tex = (mB, sB, B, r)
         self._cache = cache
 
 

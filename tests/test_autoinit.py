@@ -78,10 +78,11 @@ def test_auto_initialise_and_reinitialise(frame0):
     for k in ("score_margin", "residual_px", "coverage", "confident", "hull_height_m"):
         assert k in rep
     assert rep["coverage"] > 0.7
-    # the actor's girth is 1.15: the sized limbs are wider than the generic ones
+    # the actor's girth is 1.15: the sized thigh is wider than an average build's at the
+    # actor's true height (the generic body is scaled by the fitted skeleton's height)
     gen = ai.bd.make_body(skel)
     i = body.index("l_thigh")
-    assert body.a[i] > gen.a[i]
+    assert body.a[i] > gen.a[i] * HEIGHT / rep["hull_height_m"]
     # lost track: a pose 60 deg off and 25 cm away is recovered
     tr = Tracker(skel, body)
     bad = pose.copy()

@@ -64,6 +64,39 @@ def test_probability_map_and_shadow(scene):
     assert np.mean(naive[shadow] > 0.5) > 0.9
 
 
+def test_dark_same_chroma_actor_is_not_shadow():
+    """Brown trousers on a wooden floor: a patch that is the background's own colour at 0.55
+    of its brightness but hides its texture is the actor; a shadow of the same darkness that
+    keeps the texture is background.  Without the texture test both are taken for shadow."""
+    rng = np.random.default_rng(3)
+    H, W = 240, 320
+    vv, uu = np.mgrid[0:H, 0:W]
+    grain = 1.0 + 0.12 * np.sin(uu * 0.9 + 0.3 * np.sin(vv * 0.15))       # wood-like stripes
+    floor = np.stack([120 * grain, 150 * grain, 190 * grain], -1).astype(np.float32)
+
+    def noisy(img):
+        return np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+    plates = [noisy(floor) for _ in range(5)]
+    leg = (np.abs(uu - 80) < 18) & (vv > 30) & (vv < 180)
+    shadow = (np.abs(uu - 180) < 25) & (vv > 30) & (vv < 180)
+    img = floor.copy()
+    img[leg] = np.array([120, 150, 190], np.float32) * 0.55             # flat, floor-coloured
+    img[shadow] *= 0.55                                                 # texture kept
+    img = noisy(img)
+    core = lambda m: cv2.erode(m.astype(np.uint8), np.ones((11, 11), np.uint8)) > 0
+    p = F.BackgroundModel().fit(plates).foreground_probability(img)
+    assert np.mean(p[core(leg)] > 0.5) > 0.95
+    assert np.mean(p[core(shadow)] > 0.5) < 0.02
+    sil = F.silhouette(img, F.BackgroundModel().fit(plates))
+    assert iou(sil, leg) > 0.85
+    old = F.BackgroundModel(shadow_texture=False).fit(plates).foreground_probability(img)
+    assert np.mean(old[core(leg)] > 0.5) < 0.1
+    # the texture weight itself: ~1 in the shadow and on the untouched floor, ~0 on the leg
+    t = F.BackgroundModel().fit(plates).shadow_plausibility(img)
+    assert t.dtype == np.float32 and t.shape == (H, W)
+    assert np.median(t[core(shadow)]) > 0.9 and np.median(t[core(leg)]) < 0.1
+
+
 def test_silhouette_iou_and_no_shadow(scene):
     _, img, ell, shadow, bg = scene
     for refine in (True, False):
