@@ -96,6 +96,27 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
         ),
         default='FOOTAGE',
     )
+    use_collisions: BoolProperty(
+        name="Collisions",
+        description="Push apart cones that interpenetrate (limbs crossing, arms along the torso)",
+        default=True,
+    )
+    use_oriented_edges: BoolProperty(
+        name="Oriented Edges",
+        description="Refine every frame on edges filtered along the model's contours "
+                    "(more accurate on hard takes, about 0.2 s per frame slower)",
+        default=False,
+    )
+    use_particle_filters: BoolProperty(
+        name="Hand / Foot / Head Filters",
+        description="Colour particle filters on the hands, feet and head pull the model's limb ends",
+        default=False,
+    )
+    use_sizing: BoolProperty(
+        name="Size Girths",
+        description="Scale the cone girths to the first frame's silhouettes before tracking",
+        default=True,
+    )
     body_object: PointerProperty(
         name="Body",
         description="Armature of the body model built for this take",

@@ -166,6 +166,7 @@ class ChamferCost:
         self.rest_w = np.array([self.cfg.rest_prior.get(sk.SEGMENT_NAMES[seg], 0.0)
                                 for seg, _ in sk.ANGLE_DOFS])
         self.joint_targets = None      #: optional (segments (J,), positions (J, 3)) 3-D joint term
+        self.point_targets = None      #: optional (segments (T,), local points (T, 3), targets (T, 3), weights (T,))
         self.collisions = collisions   #: optional core.collisions.CollisionModel (repulsion term)
         self.prior_w = pm * self.cfg.w_prior
         self.subsets = None
@@ -175,6 +176,19 @@ class ChamferCost:
         names = [n for n in joints if n in sk.JOINT_SEGMENT]
         self.joint_targets = (np.array([sk.JOINT_SEGMENT[n] for n in names]),
                               np.array([joints[n] for n in names], float), weight / np.sqrt(max(len(names), 1)))
+
+    def set_point_targets(self, segs, local, targets, weights):
+        """Pull points fixed in segments toward 3-D targets (the particle filters' coupling,
+        method.md §10): residual ``w_t (O_t - E_t)`` with O_t = segment origin + R local_t.
+
+        segs (T,) segment indices, local (T, 3) m in the segment frames, targets (T, 3) m,
+        weights (T,) per metre."""
+        segs = np.asarray(segs, int).reshape(-1)
+        if len(segs) == 0:
+            self.point_targets = None
+            return
+        self.point_targets = (segs, np.asarray(local, float).reshape(-1, 3),
+                              np.asarray(targets, float).reshape(-1, 3), np.asarray(weights, float).reshape(-1))
 
     def draw_subsets(self, rng):
         """Draw the random image-point subsets (re-drawn each LM iteration): per camera a
@@ -268,6 +282,12 @@ class ChamferCost:
             rs.append(wj * (Pj - T).ravel())
             if jac:
                 Js.append(wj * kin.point_jacobian(Pj, segs).reshape(-1, sk.N_DOF))
+        if self.point_targets is not None:
+            segs, loc, T, wt = self.point_targets
+            O = kin.o[segs] + np.einsum("tij,tj->ti", kin.R[segs], loc)
+            rs.append((wt[:, None] * (O - T)).ravel())
+            if jac:
+                Js.append((wt[:, None, None] * kin.point_jacobian(O, segs)).reshape(-1, sk.N_DOF))
         if self.rest_w.any():
             rs.append(self.rest_w * (pose.angles + x[sk.N_ROOT:]))
             if jac:

@@ -5,6 +5,7 @@ with take length.  :func:`track_frames` is a generator, used by the headless com
 (blocking) and by the Blender operator's worker thread (progress and cancel between
 frames).
 """
+import dataclasses
 import json
 import os
 import time
@@ -94,9 +95,47 @@ class TakeResult:
     seconds: list = field(default_factory=list)
     penetration_m: list = field(default_factory=list)
     coverage: list = field(default_factory=list)
+    recovered: list = field(default_factory=list)      #: video frame indices re-fitted after a loss
+    coupled: list = field(default_factory=list)        #: per frame, particle-filter targets used in the fit
+    config: object = None                              #: the TrackerConfig used
     skel: object = None
     body: object = None
     init_rms_m: float = None
+
+    def record(self, frame, res, joints):
+        """Append one tracked frame (a tracker FrameResult and its (15, 3) joints)."""
+        self.frames.append(int(frame))
+        self.poses.append(res.pose)
+        self.joints.append(joints)
+        self.residual_px.append(res.residual_px)
+        self.near_fraction.append(res.near_fraction)
+        self.seconds.append(res.seconds)
+        self.penetration_m.append(res.penetration_m)
+        self.coverage.append(res.coverage)
+        self.coupled.append(tuple(res.coupled))
+        if res.recovered:
+            self.recovered.append(int(frame))
+        if res.lost:
+            self.lost.append(int(frame))
+
+    def extensions_report(self):
+        """What each robustness extension did in this take (report.json ``extensions``)."""
+        cfg = self.config
+        on = (lambda k: bool(getattr(cfg, k))) if cfg is not None else (lambda k: None)
+        n = max(len(self.frames) - 1, 1)
+        counts = {}
+        for c in self.coupled:
+            for t in c:
+                counts[t] = counts.get(t, 0) + 1
+        return {
+            "collisions": {"on": on("collisions"),
+                           "max_penetration_m": float(max(self.penetration_m)) if self.penetration_m else 0.0},
+            "recovery": {"on": on("recover"), "recovered_frames": list(self.recovered)},
+            "oriented_edges": {"on": on("oriented_edges")},
+            "particle_filters": {"on": on("particle_filters"),
+                                 "coupled_fraction": {t: v / n for t, v in sorted(counts.items())}},
+            "silhouette_sizing": {"on": on("size_from_silhouettes")},
+        }
 
 
 def silhouette_contour(sil, step=2):
@@ -139,6 +178,9 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     learnt (one per camera), else they are learnt from the plates (or the take).
     """
     cfg = config or TrackerConfig()
+    fps = getattr(sources[0], "fps", None) if sources else None
+    if fps:
+        cfg = dataclasses.replace(cfg, fps=float(fps))
     rms = None
     if skel is None:
         if init_joints is None:
@@ -149,7 +191,7 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
         body = bd.make_body(skel, model)
     if pose0 is None:
         pose0, rms = fit_pose_to_joints(skel, init_joints)
-    state = TakeResult(skel=skel, body=body, init_rms_m=rms)
+    state = TakeResult(skel=skel, body=body, init_rms_m=rms, config=cfg)
     if bgs is None:
         bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)
@@ -160,23 +202,14 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
             images = [s.read(fi) for s in sources]
             obs = observe(images, cameras, bgs, pool)
             if n == 0:
-                res = tracker.initialise(obs, pose0, joints=init_joints)
+                res = tracker.initialise(obs, pose0, joints=init_joints, images=images)
                 state.body = tracker.body          # sized to the silhouettes (if configured)
             else:
                 res = tracker.track(obs, images)
             res.seconds = time.perf_counter() - t0
             kin = sk.forward_kinematics(skel, res.pose)
             J = sk.joint_positions(skel, kin, TRC_JOINTS)
-            state.frames.append(fi)
-            state.poses.append(res.pose)
-            state.joints.append(J)
-            state.residual_px.append(res.residual_px)
-            state.near_fraction.append(res.near_fraction)
-            state.seconds.append(res.seconds)
-            state.penetration_m.append(res.penetration_m)
-            state.coverage.append(res.coverage)
-            if res.lost:
-                state.lost.append(fi)
+            state.record(fi, res, J)
             yield state, fi, res, J
 
 
@@ -244,6 +277,7 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "lost": [int(f) for f in state.lost],
         "coverage": [float(c) for c in state.coverage],
         "max_penetration_m": float(max(state.penetration_m)) if state.penetration_m else 0.0,
+        "extensions": state.extensions_report(),
         "init_joint_rms_m": state.init_rms_m,
         "segment_lengths_m": {k: float(v) for k, v in state.skel.lengths.items()},
         "body": state.body.to_dict(),

@@ -174,6 +174,9 @@ class TrackerConfig:
     oriented_edges: bool = False    #: refine each frame on model-based oriented edges (slower)
     recover: bool = True            #: hierarchical re-fit of frames flagged lost
     size_from_silhouettes: bool = True   #: scale cone girths to the silhouettes on the first frame
+    particle_filters: bool = False  #: hands / feet / head colour particle filters pull the fit (thesis ch. 8)
+    pf_weight: float = 15.0         #: per metre, coupling of a confident filter estimate
+    fps: float = 30.0               #: frame rate of the take (the filters' time step)
 
 
 @dataclass
@@ -187,6 +190,7 @@ class FrameResult:
     coverage: float = 1.0         #: fraction of silhouette-boundary points near a visible model contour
     penetration_m: float = 0.0    #: deepest interpenetration between non-adjacent cones
     recovered: bool = False       #: this frame was re-fitted after being flagged lost
+    coupled: tuple = ()           #: targets of the particle filters that pulled this frame's fit
 
 
 class Tracker:
@@ -199,6 +203,8 @@ class Tracker:
         self.history = []        # absolute pose vectors of the last frames
         self.last_good = None    # last pose not flagged lost
         self.collisions = None
+        self.limbs = None        # core.limb_filters.LimbFilters once started (particle_filters)
+        self.coupling = None     # this frame's filter targets used in the fit
         if self.cfg.collisions:
             from .collisions import CollisionModel
             self.collisions = CollisionModel(body)
@@ -228,10 +234,12 @@ class Tracker:
         return (float(np.median(d)), float(np.mean(d < self.cfg.near_px)),
                 contour_coverage(obs, ev, 2 * self.cfg.near_px), ev)
 
-    def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None):
+    def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None, points=None):
         """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info).
 
-        ``joints`` (dict name -> (3,)) adds a 3-D joint term (the init joints on the first frame)."""
+        ``joints`` (dict name -> (3,)) adds a 3-D joint term (the init joints on the first
+        frame); ``points`` (segments, local points, targets, weights) the particle filters'
+        coupling (``ChamferCost.set_point_targets``)."""
         base = pose
         prior = np.zeros(sk.N_DOF)
         if prior_pose is not None:
@@ -240,18 +248,23 @@ class Tracker:
                            collisions=self.collisions)
         if joints is not None:
             cost.set_joint_targets(joints, self.cfg.w_init_joints)
+        if points is not None:
+            cost.set_point_targets(*points)
         x, info = levenberg_marquardt(cost, base, free, max_iter=iters or self.cfg.max_iter,
                                       rng=self.rng)
         return base.apply(x), info
 
-    def initialise(self, obs, pose, joints=None):
+    def initialise(self, obs, pose, joints=None, images=None):
         """Hierarchical fit on the first frame, starting from ``pose`` (thesis fig 5.29-5.30):
         root only, then trunk and limb roots, then the rest.  ``joints`` (the init joints, if
         the user gave them) stay in the fit as a 3-D term, so the first pose honours them.
 
         With ``size_from_silhouettes`` the cone girths are then scaled to the silhouettes
         (``core.sizing.silhouette_width_sizing``) and the frame refitted, twice; the sized
-        body is ``self.body`` from then on (frozen for the take)."""
+        body is ``self.body`` from then on (frozen for the take).
+
+        With ``particle_filters`` and the frame's ``images`` the hand, foot and head filters
+        learn their appearance on the fitted pose and start there."""
         res = self._initialise(obs, pose, joints)
         if self.cfg.size_from_silhouettes and any(ob.sil is not None for ob in obs):
             from .sizing import silhouette_width_sizing
@@ -259,6 +272,12 @@ class Tracker:
                 body, _ = silhouette_width_sizing(self.skel, self.body, [(res.pose, obs)])
                 self.set_body(body)
                 res = self._initialise(obs, res.pose, joints)
+        if self.cfg.particle_filters and images is not None:
+            from .limb_filters import LimbFilters
+            ev = self.evaluate(obs, res.pose)[3]
+            self.limbs = LimbFilters(self.skel, self.body, [ob.cam for ob in obs], fps=self.cfg.fps,
+                                     weight=self.cfg.pf_weight, seed=self.cfg.seed)
+            self.limbs.start(images, res.pose, projected=ev.projected, sils=[ob.sil for ob in obs])
         return res
 
     def set_body(self, body):
@@ -308,17 +327,22 @@ class Tracker:
             edges = oriented_edges(img, np.array(segs))
             new.append(type(ob)(ob.cam, chamfer_map(edges, ob.sil), np.stack(np.nonzero(edges)[::-1], 1).astype(float),
                                 ob.sil, ob.contour_points, ob.outside_map))
-        return self.fit(new, pose, iters=iters, prior_pose=pose)
+        return self.fit(new, pose, iters=iters, prior_pose=pose, points=self.coupling)
 
     def track(self, obs, images=None):
         pred = self.predict()
-        pose, info = self.fit(obs, pred, prior_pose=pred)
+        self.coupling = None
+        if self.limbs is not None and images is not None:
+            self.coupling = self.limbs.step(images, pred, sils=[ob.sil for ob in obs])
+        pose, info = self.fit(obs, pred, prior_pose=pred, points=self.coupling)
         if self.cfg.oriented_edges and images is not None:
             pose, info2 = self.refine_oriented(obs, pose, images)
             info = {**info, "iterations": info["iterations"] + info2["iterations"]}
         res = self._result(obs, pose, info["iterations"])
         if res.lost and self.cfg.recover:
             res = self.recover(obs, res)
+        if self.coupling is not None:
+            res.coupled = tuple(t for t, (_, used) in self.limbs.last.items() if used)
         if not res.lost:
             self.last_good = res.pose
         self.history = (self.history + [res.pose])[-3:]
@@ -332,7 +356,8 @@ class Tracker:
         pose = start
         its = res.iterations
         for free in HIERARCHY:
-            pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose)
+            pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose,
+                                  points=self.coupling)
             its += info["iterations"]
         alt = self._result(obs, pose, its)
 

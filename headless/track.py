@@ -43,6 +43,8 @@ def add_arguments(p):
                    help="refine every frame on model-based oriented edges (more accurate, about 0.2 s/frame slower)")
     p.add_argument("--no-collisions", action="store_true", help="no repulsion between cones in the fit")
     p.add_argument("--no-sizing", action="store_true", help="keep the generic cone girths (no silhouette sizing)")
+    p.add_argument("--particle-filters", action="store_true",
+                   help="colour particle filters on hands, feet and head pull the model's limb ends")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -74,7 +76,8 @@ def _footage_arg(values, cameras, what):
 def _config(args):
     return TrackerConfig(oriented_edges=getattr(args, "oriented_edges", False),
                          collisions=not getattr(args, "no_collisions", False),
-                         size_from_silhouettes=not getattr(args, "no_sizing", False))
+                         size_from_silhouettes=not getattr(args, "no_sizing", False),
+                         particle_filters=getattr(args, "particle_filters", False))
 
 
 def run(args):

@@ -171,7 +171,7 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
     ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
     ``cancel`` (a ``threading.Event``) is checked before each frame.  No bpy."""
     cfg = config or TrackerConfig()
-    state = TakeResult(skel=skel, body=body)
+    state = TakeResult(skel=skel, body=body, config=cfg)
     sources, plates = inputs.open()
     try:
         bgs = _backgrounds(inputs, sources, plates)
@@ -181,22 +181,16 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
                 if cancel is not None and cancel.is_set():
                     return
                 t0 = time.perf_counter()
-                obs = observe(inputs.read_images(sources, f), inputs.cameras, bgs, pool)
+                images = inputs.read_images(sources, f)
+                obs = observe(images, inputs.cameras, bgs, pool)
                 if n == 0:
-                    res = tracker.initialise(obs, pose0)
+                    res = tracker.initialise(obs, pose0, images=images)
                     state.body = tracker.body      # cones sized to the silhouettes (if configured)
                 else:
-                    res = tracker.track(obs)
+                    res = tracker.track(obs, images)
                 res.seconds = time.perf_counter() - t0
                 J = sk.joint_positions(skel, sk.forward_kinematics(skel, res.pose), TRC_JOINTS)
-                state.frames.append(int(f))
-                state.poses.append(res.pose)
-                state.joints.append(J)
-                state.residual_px.append(res.residual_px)
-                state.near_fraction.append(res.near_fraction)
-                state.seconds.append(res.seconds)
-                if res.lost:
-                    state.lost.append(int(f))
+                state.record(f, res, J)
                 yield state, int(f), res, J
     finally:
         for s in sources + [p for p in plates if p is not None]:
@@ -342,7 +336,17 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
     pose0 = sk.Pose.from_vector(np.array(obj["mocap_init_pose"], float))
     inputs = read_inputs(scene)
     frames = scene_frames_to_track(scene, inputs, frame_start, frame_end)
+    if config is None:
+        config = tracker_config(scene.mocap)
     return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config)
+
+
+def tracker_config(settings):
+    """TrackerConfig from the scene's switches (``scene.mocap``) and footage frame rate."""
+    return TrackerConfig(collisions=settings.use_collisions, oriented_edges=settings.use_oriented_edges,
+                         particle_filters=settings.use_particle_filters,
+                         size_from_silhouettes=settings.use_sizing,
+                         fps=settings.footage_fps or TrackerConfig.fps)
 
 
 def finish_job(scene, job):

@@ -218,6 +218,11 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
         m = _settings(scene)
         if m is not None:
             layout.prop(m, "frame_range_source")
+            col = layout.column(heading="Robustness", align=True)
+            col.prop(m, "use_collisions")
+            col.prop(m, "use_oriented_edges")
+            col.prop(m, "use_particle_filters")
+            col.prop(m, "use_sizing")
             if m.footage_frames:
                 layout.label(text="Footage: {} frames".format(m.footage_frames))
             if m.lost_frames:

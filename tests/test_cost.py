@@ -103,3 +103,29 @@ def test_lm_recovers_perturbed_pose_on_synthetic_maps():
                          sk.joint_positions(skel, sk.forward_kinematics(skel, truth), list(sk.JOINT_SEGMENT)), axis=1)
     assert err.mean() < 0.35 * err0.mean()
     assert np.median(err) < 0.02, err
+
+
+def test_point_targets_jacobian_vs_finite_differences():
+    """The particle filters' coupling term w (O_t - E_t), O_t a point fixed in a segment."""
+    rng = np.random.default_rng(11)
+    skel = sk.Skeleton.generic()
+    body = bd.make_body(skel, 17)
+    pose = sk.Pose.rest(root_t=(0, 0, 0.93), yaw=0.4)
+    pose.angles[:] = rng.normal(size=sk.N_ANGLES) * 0.2
+    cost = ChamferCost(skel, body, [], CostConfig(w_prior=0.0, w_bounds=0.0, rest_prior={}))
+    segs = [sk.SEG[n] for n in ("l_hand", "r_foot", "head")]
+    cost.set_point_targets(segs, rng.normal(size=(3, 3)) * 0.05, rng.normal(size=(3, 3)),
+                           [10.0, 20.0, 30.0])
+    x = rng.normal(size=44) * 0.01
+    ev = cost(pose, x)
+    n0 = sk.N_DOF                       # the (zero-weight) prior rows come first
+    assert ev.r.shape == (n0 + 9,)
+    eps = 1e-6
+    Jn = np.stack([(cost(pose, x + eps * e, jac=False).r - cost(pose, x - eps * e, jac=False).r) / (2 * eps)
+                   for e in np.eye(44)], 1)
+    assert np.abs(ev.J - Jn).max() < 1e-6 * np.abs(Jn).max()
+    # the hand's target moves only the chain down to the hand
+    J = ev.J[n0:]
+    assert np.all(J[:3, sk.DOF["r_shin.x"]] == 0) and np.abs(J[:3, sk.DOF["l_forearm.x"]]).max() > 0
+    cost.set_point_targets([], np.zeros((0, 3)), np.zeros((0, 3)), [])
+    assert cost(pose, x).r.shape == (n0,)

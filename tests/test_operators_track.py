@@ -178,3 +178,27 @@ def test_track_writes_the_sized_cones_back_to_the_armature(ready):
     verts_after = {ch.name: ch.data.vertices[0].co.length for ch in obj.children if "mocap_cone" in ch}
     assert any(abs(verts_after[k] - verts_before[k]) > 1e-6 for k in verts_after)
 
+
+
+def test_track_panel_switches_reach_the_tracker(ready):
+    """The Track panel's robustness switches (scene.mocap) become the job's TrackerConfig,
+    with the footage's frame rate; the panel draws them."""
+    from markerless_mocap.operators import track as T
+    scene = ready
+    m = scene.mocap
+    assert T.make_job(scene).config.collisions and not T.make_job(scene).config.particle_filters
+    m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = False, True, True, False
+    try:
+        cfg = T.make_job(scene).config
+        assert (cfg.collisions, cfg.oriented_edges, cfg.particle_filters, cfg.size_from_silhouettes) == \
+            (False, True, True, False)
+        assert cfg.fps == pytest.approx(m.footage_fps) and m.footage_fps > 0
+        from markerless_mocap.panels import main as panels
+        from test_operators_footage import StubLayout
+        log = []
+        panels.MOCAP_PT_track.draw(type("P", (), {"layout": StubLayout(log)})(),
+                                   type("Ctx", (), {"scene": scene})())
+        drawn = {n for k, n in log if k == "prop"}
+        assert {"use_collisions", "use_oriented_edges", "use_particle_filters", "use_sizing"} <= drawn
+    finally:
+        m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = True, False, False, True

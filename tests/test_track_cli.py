@@ -49,11 +49,32 @@ def test_track_writes_every_output(tracked):
         assert k in rep, k
     assert rep["frames"] == 3 and rep["cameras"] == list(CAMS) and rep["resolution"] == [800, 600]
     assert len(rep["residual_px"]) == 3 and all(np.isfinite(rep["residual_px"]))
+    ext = rep["extensions"]                      # what each robustness switch did
+    assert ext["collisions"]["on"] and ext["recovery"]["on"] and ext["silhouette_sizing"]["on"]
+    assert not ext["oriented_edges"]["on"] and not ext["particle_filters"]["on"]
+    assert ext["collisions"]["max_penetration_m"] == rep["max_penetration_m"]
+    assert ext["particle_filters"]["coupled_fraction"] == {}
     trc = read_trc(str(tracked / "take.trc"))
     assert trc["names"] == list(TRC_JOINTS)
     assert list(trc["frames"]) == [1, 2, 3]
     # no temporary folder or part file left behind
     assert not [p for p in os.listdir(tracked.parent) if p.startswith(".")]
+
+
+def test_track_switches_are_reported(tmp_path):
+    """--particle-filters --oriented-edges --no-collisions reach the tracker and the report
+    says so, with how often each limb-end filter pulled the fit."""
+    out = tmp_path / "on"
+    r = cli(*track_args(out, extra=("--no-blend", "--particle-filters", "--oriented-edges", "--no-collisions")))
+    assert r.returncode == 0, r.stderr[-3000:]
+    ext = json.loads((out / "report.json").read_text())["extensions"]
+    assert ext["particle_filters"]["on"] and ext["oriented_edges"]["on"] and not ext["collisions"]["on"]
+    frac = ext["particle_filters"]["coupled_fraction"]
+    assert set(frac) <= {"l_hand", "r_hand", "l_foot", "r_foot", "head"}
+    assert all(0.0 <= v <= 1.0 for v in frac.values())
+    est = read_trc(str(out / "take.trc"))["positions"]
+    gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:3]
+    assert evaluate.summary(est, gt)["mpjpe_mm"] < 60.0
 
 
 def test_track_is_accurate_on_the_first_frames(tracked):
