@@ -9,7 +9,7 @@ For a pose displacement ``x`` (44,) the residual vector stacks, over cameras c:
   silhouette-boundary points (and, optionally, of the image edge points), the distance
   to the nearest projected visible rim segment, truncated at a cap (a point that far from
   the model is clutter, not body);
-* optionally model samples outside the silhouette (distance to it);
+* model samples more than ``outside_margin_px`` outside the silhouette (their distance to it);
 * a weak prior ``w_p * (x - x_prior)`` on the joint angles (not on the root), a weak pull
   of the trunk, clavicles and twists toward upright, and hinge penalties outside generous
   anatomical bounds: DOFs the images do not constrain stay where they should;
@@ -42,8 +42,14 @@ class CostConfig:
     image_cap: float = 15.0       #: px: edge points further than this from the model are ignored
     contour_cap: float = 120.0    #: px: same for silhouette-boundary points
     contour_robust_px: float = 25.0  #: Cauchy scale for silhouette-boundary distances (px)
-    w_outside: float = 0.0        #: model samples outside the silhouette: distance to it (off: hurt on studio takes)
+    #: model samples clearly outside the silhouette: their distance to it.  Rescues a limb
+    #: left hanging where the actor is not (kick with another actor and rig: 121 -> 19 mm);
+    #: costs a little where the silhouettes have holes (studio walk 15 -> 20 mm)
+    w_outside: float = 0.5
     outside_robust_px: float = 30.0
+    #: px: outside distances up to this are not penalised (a rim on the silhouette boundary
+    #: is half outside it at the pixel level; only limbs clearly off the silhouette are pulled)
+    outside_margin_px: float = 3.0
     image_segments: int = 3       #: straight pieces per projected rim for the image -> model distance
     w_prior: float = 2.0          #: per radian, on joint angles
     sliding: bool = True          #: use the sliding term B of the rim Jacobian
@@ -249,8 +255,9 @@ class ChamferCost:
             # model samples outside the silhouette are pulled back into it
             if ob.outside_map is not None and cfg.w_outside > 0 and len(idx):
                 do, go = bilinear(ob.outside_map, uv)
-                do = np.where(inside, do, 0.0)
-                go[~inside] = 0.0
+                beyond = inside & (do > cfg.outside_margin_px)
+                do = np.where(beyond, do - cfg.outside_margin_px, 0.0)
+                go[~beyond] = 0.0
                 wo = cfg.w_outside / np.sqrt(max(len(idx), 1)) * self.cone_w[idx // (2 * N)]
                 ro, dro = robust(do, cfg.outside_robust_px)
                 rs.append(wo * ro)

@@ -260,8 +260,24 @@ class BackgroundModel:
         if self._cache is None:
             self._prepare()
         mB, sB, B, r = self._tex
-        k = (2 * r + 1,) * 2
         g = cv2.cvtColor(_as_bgr(img), cv2.COLOR_BGR2GRAY).astype(np.float32)
+        out = np.ones(g.shape, np.float32)
+        # only where the image differs from the plate does the weight matter: compute it in
+        # the bounding box of those pixels (padded by the window), 1 elsewhere
+        changed = cv2.morphologyEx((np.abs(g - B) > 10.0).astype(np.uint8), cv2.MORPH_OPEN, _K3)
+        pts = cv2.findNonZero(changed)
+        if pts is None:
+            return out
+        x, y, w, h = cv2.boundingRect(pts)
+        pad = 3 * r + 2
+        H, W = g.shape
+        x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)
+        out[y0:y1, x0:x1] = self._texture_weight(g[y0:y1, x0:x1], B[y0:y1, x0:x1], mB[y0:y1, x0:x1],
+                                                 sB[y0:y1, x0:x1], r)
+        return out
+
+    def _texture_weight(self, g, B, mB, sB, r):
+        k = (2 * r + 1,) * 2
         # undo the shading first: the brightness ratio I / B median-filtered (a median keeps
         # a shadow's border sharp), so a window straddling the border compares like with like
         q = np.clip(g / np.maximum(B, 1.0) * 128.0, 1, 255).astype(np.uint8)

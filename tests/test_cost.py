@@ -129,3 +129,20 @@ def test_point_targets_jacobian_vs_finite_differences():
     assert np.all(J[:3, sk.DOF["r_shin.x"]] == 0) and np.abs(J[:3, sk.DOF["l_forearm.x"]]).max() > 0
     cost.set_point_targets([], np.zeros((0, 3)), np.zeros((0, 3)), [])
     assert cost(pose, x).r.shape == (n0,)
+
+
+def test_outside_term_ignores_the_boundary_margin():
+    """Rim samples less than outside_margin_px off the silhouette cost nothing (a rim on the
+    boundary is half outside at the pixel level); samples further out are pulled in."""
+    skel = sk.Skeleton.generic()
+    body = bd.make_body(skel, 17)
+    cams = ring_cameras(2)
+    pose = sk.Pose.rest(root_t=(0, 0, 0.93))
+
+    def outside_rows(level):
+        obs = [CameraObs(c, np.zeros((c.size[1], c.size[0])), np.zeros((0, 2)), None, None,
+                         np.full((c.size[1], c.size[0]), level)) for c in cams]
+        cfg = CostConfig(w_model=0.0, w_contour=0.0, w_prior=0.0, w_bounds=0.0, rest_prior={}, w_outside=1.0)
+        return ChamferCost(skel, body, obs, cfg)(pose, np.zeros(44)).r
+    assert np.abs(outside_rows(2.0)).max() == 0.0
+    assert np.abs(outside_rows(10.0)).max() > 0.0
