@@ -4,7 +4,7 @@
                           [--frames 40] [--cache cache/takes] [--json out/bench.json]
 
 For each motion a 6-camera take is rendered once (cached, cameras every 60 degrees on a
-ring); the 4-camera rows use cameras 1, 2, 3, 5 of the same renders: any 4 of the 6 hold
+ring), and a 4-camera take of another actor (other height and build) on a generated rig; the 4-camera rows use cameras 1, 2, 3, 5 of the same renders: any 4 of the 6 hold
 an opposite pair (whose silhouettes mirror each other), this subset holds only one.  Prints, per motion,
 camera count and resolution: MPJPE over the 12 limb joints (raw and after removing each
 joint's mean offset), mean bone-direction angle error, the fraction of frames not
@@ -44,17 +44,24 @@ def ensure_take(cache, motion, resolution, frames, n_cameras=6):
     return d
 
 
-def run_one(take, cam_idx, frames=None, config=None):
+def run_one(take, cam_idx, frames=None, config=None, background=None):
+    """Track ``take`` with cameras ``cam_idx``; ``background``: BackgroundModel keyword
+    arguments (None: the defaults) -> dict of figures."""
     cams_all = load_calibration(os.path.join(take, "calib.toml"))
     cams = [cams_all[i] for i in cam_idx]
     src = open_footage([os.path.join(take, "videos", f"{c.name}.mp4") for c in cams], cams)
     plates = [FrameSource(os.path.join(take, "plates", f"{c.name}.mp4")) for c in cams]
+    bgs = None
+    if background is not None:
+        from markerless_mocap.core.features import BackgroundModel
+        bgs = [BackgroundModel(**background).fit([p.read(i) for i in range(min(p.frame_count, 10))])
+               for p in plates]
     _, joints = load_init_joints(os.path.join(take, "gt", "init_joints.json"), cams)
     gt = read_trc(os.path.join(take, "gt", "joints.trc"))
     rng = range(src[0].frame_count if frames is None else min(frames, src[0].frame_count))
     t0 = time.perf_counter()
     state = None
-    for state, *_ in track_frames(cams, src, rng, joints, plates=plates, config=config):
+    for state, *_ in track_frames(cams, src, rng, joints, plates=plates, config=config, bgs=bgs):
         pass
     wall = time.perf_counter() - t0
     est = np.array(state.joints)
@@ -75,9 +82,15 @@ def main(argv=None):
     ap.add_argument("--json", default=os.path.join(ROOT, "out", "bench.json"))
     ap.add_argument("--ablation", action="store_true",
                     help="4-camera runs with each robustness extension switched off / on")
+    ap.add_argument("--others", action=argparse.BooleanOptionalAction, default=True,
+                    help="also track the other actors' takes (generated 4-camera rig) from their joints")
+    ap.add_argument("--auto", action="store_true",
+                    help="--init auto on takes whose actor differs from the generic model")
     a = ap.parse_args(argv)
     if a.ablation:
         return ablation(a)
+    if a.auto:
+        return auto(a)
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
     rows = []
     for motion in a.motions.split(","):
@@ -90,6 +103,17 @@ def main(argv=None):
             print(f"{motion:5s} {nc} cams {res[0]}x{res[1]}: MPJPE {s['mpjpe_mm']:6.1f} mm, offset-removed "
                   f"{s['mpjpe_offset_removed_mm']:6.1f} mm, wrists/ankles {s['wrist_ankle_mm']:6.1f} mm, "
                   f"angles {s['angle_error_deg']:5.1f} deg, tracked {100 * s['tracked_fraction']:5.1f}%, "
+                  f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
+    if a.others:
+        # other actors and another (generated) 4-camera rig, also from the frame-0 joints
+        for motion, height, girth in AUTO_TAKES:
+            if motion not in a.motions.split(","):
+                continue
+            take = ensure_auto_take(a.cache, motion, height, girth, res, a.frames)
+            s = run_one(take, (0, 1, 2, 3))
+            s["motion"] = f"{motion} ({height:.2f} m, girth {girth}, other rig)"
+            rows.append(s)
+            print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked {100 * s['tracked_fraction']:5.1f}%, "
                   f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
     print()
     print(f"| motion | cameras | resolution | MPJPE (mm) | offset-removed (mm) | wrist+ankle (mm) | "
@@ -110,21 +134,106 @@ ABLATION = (
     ("collisions off", {"collisions": False}),
     ("lost-frame recovery off", {"recover": False}),
     ("+ oriented-edge refinement", {"oriented_edges": True}),
+    ("+ hand/foot/head particle filters", {"particle_filters": True}),
+    ("all on (+ oriented edges + particle filters)", {"oriented_edges": True, "particle_filters": True}),
 )
 
 
 def ablation(a):
-    """What each extension contributes: the same takes with one switch changed."""
+    """What each extension contributes: the same takes with one switch changed; then the
+    walk again with degraded silhouettes (the shadow model without its texture test loses
+    the far, dark leg in two of four views), the hard case the extensions are for."""
     from markerless_mocap.core.tracker import TrackerConfig
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
-    print("| motion | variant | MPJPE (mm) | wrist+ankle (mm) | frames lost | max penetration (cm) | s/frame |")
-    print("|---|---|---|---|---|---|---|")
-    for motion in a.motions.split(","):
+    print("| motion | silhouettes | variant | MPJPE (mm) | wrist+ankle (mm) | frames lost | max penetration (cm) | s/frame |")
+    print("|---|---|---|---|---|---|---|---|")
+    runs = [(m, "default", None) for m in a.motions.split(",")]
+    if "walk" in a.motions.split(","):
+        runs.append(("walk", "degraded (no texture test)", {"shadow_texture": False}))
+    for motion, sil, bg in runs:
         take = ensure_take(a.cache, motion, res, a.frames)
         for name, kw in ABLATION:
-            s = run_one(take, SUBSET4, config=TrackerConfig(**kw))
-            print(f"| {motion} | {name} | {s['mpjpe_mm']:.1f} | {s['wrist_ankle_mm']:.1f} | {len(s['lost'])} | "
+            s = run_one(take, SUBSET4, config=TrackerConfig(**kw), background=bg)
+            print(f"| {motion} | {sil} | {name} | {s['mpjpe_mm']:.1f} | {s['wrist_ankle_mm']:.1f} | {len(s['lost'])} | "
                   f"{100 * s['max_penetration_m']:.1f} | {s['seconds_per_frame']:.2f} |", flush=True)
+    return 0
+
+
+#: (motion, height m, girth): actors at least 15% off the generic 1.75 m average build
+AUTO_TAKES = (("arms", 1.50, 1.2), ("walk", 2.0, 0.85), ("kick", 1.55, 1.2))
+#: segment -> the two TRC joints whose distance is its length
+SEGMENT_JOINTS = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper arm": ("shoulder", "elbow"),
+                  "forearm": ("elbow", "wrist")}
+
+
+def ensure_auto_take(cache, motion, height, girth, resolution, frames, n_cameras=4):
+    tag = f"{motion}_h{int(round(height * 100))}_g{int(round(girth * 100))}"
+    d = os.path.join(cache, f"{tag}_{n_cameras}cam_{resolution[0]}x{resolution[1]}_{frames}f")
+    if os.path.isfile(os.path.join(d, "take.json")):
+        return d
+    from markerless_mocap.studio.actor import ActorParams
+    from markerless_mocap.studio.take import make_take
+    print(f"rendering {d} ...", flush=True)
+    make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=3,
+              actor=ActorParams(height=height, girth=girth, seed=3))
+    return d
+
+
+def segment_lengths(J, names=None):
+    """Mean left/right segment lengths (m) and hip / shoulder widths from joints (F, 15, 3)."""
+    from markerless_mocap.core.joints import TRC_JOINTS
+    ix = {n: k for k, n in enumerate(names or TRC_JOINTS)}
+    J = np.asarray(J)
+    out = {}
+    for seg, (a, b) in SEGMENT_JOINTS.items():
+        out[seg] = float(np.mean([np.linalg.norm(J[:, ix[f"{s}_{b}"]] - J[:, ix[f"{s}_{a}"]], axis=1).mean()
+                                  for s in "lr"]))
+    out["hip width"] = float(np.linalg.norm(J[:, ix["l_hip"]] - J[:, ix["r_hip"]], axis=1).mean())
+    out["shoulder width"] = float(np.linalg.norm(J[:, ix["l_shoulder"]] - J[:, ix["r_shoulder"]], axis=1).mean())
+    return out
+
+
+def auto(a):
+    """``--init auto`` (no joints given) on actors of other heights and builds: MPJPE, lost
+    frames, fitted segment lengths against the truth, cone girth against the actor's."""
+    from markerless_mocap.core import body as bd
+    from markerless_mocap.core.autoinit import auto_track_frames
+    res = tuple(int(v) for v in a.resolution.lower().split("x"))
+    rows = []
+    for motion, height, girth in AUTO_TAKES:
+        if a.motions and motion not in a.motions.split(","):
+            continue
+        take = ensure_auto_take(a.cache, motion, height, girth, res, a.frames)
+        cams = load_calibration(os.path.join(take, "calib.toml"))
+        src = open_footage([os.path.join(take, "videos", f"{c.name}.mp4") for c in cams], cams)
+        plates = [FrameSource(os.path.join(take, "plates", f"{c.name}.mp4")) for c in cams]
+        gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"]
+        rng = range(min(a.frames, src[0].frame_count))
+        rep = {}
+        t0 = time.perf_counter()
+        state = None
+        for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep):
+            pass
+        wall = time.perf_counter() - t0
+        est = np.array(state.joints)
+        s = evaluate.summary(est, gt[list(rng)], state.lost)
+        Lt, Le = segment_lengths(gt[list(rng)]), segment_lengths(est)
+        gen = bd.make_body(state.skel, 17)
+        ratio = state.body.a / gen.a
+        limbs = [i for i, n in enumerate(state.body.names) if n.split("_", 1)[-1] in
+                 ("upper_arm", "forearm", "thigh", "shin")] + [state.body.index(n) for n in ("abdomen", "thorax")]
+        s.update(motion=motion, height=height, girth=girth, wall_seconds=wall,
+                 length_error_cm={k: 100 * (Le[k] - Lt[k]) for k in Lt},
+                 girth_ratio_median=float(np.median(ratio[limbs])),
+                 confident=rep.get("auto_init", {}).get("confident"))
+        rows.append(s)
+        errs = ", ".join(f"{k} {v:+.1f}" for k, v in s["length_error_cm"].items())
+        print(f"{motion:5s} auto, actor {height:.2f} m girth {girth}: MPJPE {s['mpjpe_mm']:.1f} mm, wrists/ankles "
+              f"{s['wrist_ankle_mm']:.1f} mm, lost {len(state.lost)}, lengths (cm) {errs}; limb/trunk cone "
+              f"girth {s['girth_ratio_median']:.2f} x generic (actor {girth}), confident {s['confident']}",
+              flush=True)
+        for x in src + plates:
+            x.close()
     return 0
 
 

@@ -453,7 +453,7 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
 
 
 def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
-                      refine_frames=16, keep_frames=4):
+                      refine_frames=16, keep_frames=4, refine_lengths=False, length_prior=0.3):
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
     The first ``refine_frames`` frames are tracked once with the single-frame model, from
@@ -516,7 +516,8 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
             if h == 1:
                 rep["yaw_deg"] = float(np.degrees(heading(alt)))
             tracker = trackers[h]
-            poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=False)
+            poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=refine_lengths,
+                                 prior=length_prior)
             pose0 = poses[0]
             rep["refined_over_frames"] = [int(frames[i]) for i in sel]
             del kept_obs, kept_img
