@@ -158,6 +158,15 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def joint_limit_excess(pose):
+    """Sum over the joint angles of how far (radians) they lie outside the soft anatomical
+    bounds (``core.cost.SOFT_BOUNDS_DEG``); 0 for an anatomically plausible pose."""
+    from .cost import soft_bounds
+    lo, hi = soft_bounds()
+    a = pose.angles
+    return float(np.sum(np.maximum(a - hi, 0.0) + np.maximum(lo - a, 0.0)))
+
+
 def score_fit(tracker, obs, pose):
     """(score, median residual px, near fraction, coverage): score = coverage + near fraction."""
     med, frac, cov, _ = tracker.evaluate(obs, pose)
@@ -459,8 +468,9 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     The first ``refine_frames`` frames are tracked once with the single-frame model, from
     the best start and from the best start facing a clearly different way (front / back
     are nearly indistinguishable in an A-pose when the shoes are lost from the
-    silhouettes); the hypothesis with the better mean score (coverage + near fraction)
-    over those frames is kept (``report["auto_init"]["facing_check"]``), its cones are
+    silhouettes); the hypothesis with the better mean score (coverage + near fraction,
+    minus the radians its joints spend beyond their soft bounds: a backwards model
+    follows the motion only by bending them the wrong way) over those frames is kept (``report["auto_init"]["facing_check"]``), its cones are
     refined over ``keep_frames`` of them (:func:`refine_model`, lengths kept), then the
     take is tracked from its first frame with the refined, frozen model.  Yields ``(state, frame_index, FrameResult, joints (15, 3))``
     as track_frames does; ``report`` (a dict, if given) receives the initialisation
@@ -503,7 +513,9 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
                 ims, ob = load(frames[n])
                 for h, t in enumerate(trackers):
                     res = t.track(ob, ims)
-                    scores[h].append(res.coverage + res.near_fraction)
+                    # a model facing the wrong way follows the silhouettes only by bending
+                    # joints past their limits: that costs it (radians beyond the soft bounds)
+                    scores[h].append(res.coverage + res.near_fraction - joint_limit_excess(res.pose))
                     if n in sel:
                         kept_pose[h].append(res.pose)
                 if n in sel:

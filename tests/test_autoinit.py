@@ -112,3 +112,12 @@ def test_refuses_poor_fit(frame0):
                              silhouette_contour(s), outside_distance(s)))
     with pytest.raises(MocapInputError, match="automatic initialisation failed"):
         ai.auto_initialise(cams, fake, n_yaws=1, keep=1, size=False, lengths=False)
+
+
+def test_joint_limit_excess():
+    """0 for the rest pose; the radians beyond the soft bounds for a knee bent backwards."""
+    p = sk.Pose.rest()
+    assert ai.joint_limit_excess(p) == 0.0
+    k = sk.DOF["l_shin.x"] - sk.N_ROOT
+    p.angles[k] = np.radians(45.0)            # the knee bound is (-150, 5) degrees
+    assert ai.joint_limit_excess(p) == pytest.approx(np.radians(40.0))
