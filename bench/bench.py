@@ -44,20 +44,28 @@ def ensure_take(cache, motion, resolution, frames, n_cameras=6):
     return d
 
 
+def open_take(take, cam_idx=None):
+    """A studio take's cameras (``cam_idx`` of the calibration, default all), their videos
+    and plates, and the ground-truth joints (F, 15, 3)."""
+    cams = load_calibration(os.path.join(take, "calib.toml"))
+    if cam_idx is not None:
+        cams = [cams[i] for i in cam_idx]
+    src = open_footage([os.path.join(take, "videos", f"{c.name}.mp4") for c in cams], cams)
+    plates = [FrameSource(os.path.join(take, "plates", f"{c.name}.mp4")) for c in cams]
+    gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"]
+    return cams, src, plates, gt
+
+
 def run_one(take, cam_idx, frames=None, config=None, background=None):
     """Track ``take`` with cameras ``cam_idx``; ``background``: BackgroundModel keyword
     arguments (None: the defaults) -> dict of figures."""
-    cams_all = load_calibration(os.path.join(take, "calib.toml"))
-    cams = [cams_all[i] for i in cam_idx]
-    src = open_footage([os.path.join(take, "videos", f"{c.name}.mp4") for c in cams], cams)
-    plates = [FrameSource(os.path.join(take, "plates", f"{c.name}.mp4")) for c in cams]
+    cams, src, plates, gt = open_take(take, cam_idx)
     bgs = None
     if background is not None:
         from markerless_mocap.core.features import BackgroundModel
         bgs = [BackgroundModel(**background).fit([p.read(i) for i in range(min(p.frame_count, 10))])
                for p in plates]
     _, joints = load_init_joints(os.path.join(take, "gt", "init_joints.json"), cams)
-    gt = read_trc(os.path.join(take, "gt", "joints.trc"))
     rng = range(src[0].frame_count if frames is None else min(frames, src[0].frame_count))
     t0 = time.perf_counter()
     state = None
@@ -65,7 +73,7 @@ def run_one(take, cam_idx, frames=None, config=None, background=None):
         pass
     wall = time.perf_counter() - t0
     est = np.array(state.joints)
-    s = evaluate.summary(est, gt["positions"][list(rng)], state.lost)
+    s = evaluate.summary(est, gt[list(rng)], state.lost)
     s.update(seconds_per_frame=float(np.median(state.seconds)), wall_seconds=wall,
              max_penetration_m=float(max(state.penetration_m)) if state.penetration_m else 0.0,
              lost=state.lost, cameras=len(cams), resolution=list(cams[0].size))
@@ -204,10 +212,7 @@ def auto(a):
         if a.motions and motion not in a.motions.split(","):
             continue
         take = ensure_auto_take(a.cache, motion, height, girth, res, a.frames)
-        cams = load_calibration(os.path.join(take, "calib.toml"))
-        src = open_footage([os.path.join(take, "videos", f"{c.name}.mp4") for c in cams], cams)
-        plates = [FrameSource(os.path.join(take, "plates", f"{c.name}.mp4")) for c in cams]
-        gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"]
+        cams, src, plates, gt = open_take(take)
         rng = range(min(a.frames, src[0].frame_count))
         rep = {}
         t0 = time.perf_counter()

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import body as bd
 from . import skeleton as sk
-from .cost import ChamferCost
+from .cost import ChamferCost, bounds_excess
 from .errors import MocapInputError
 from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, size_body
 from .tracker import ALL, HIERARCHY, LEVEL1, ROOT_ONLY, Tracker, TrackerConfig
@@ -161,10 +161,8 @@ def _wrap(a):
 def joint_limit_excess(pose):
     """Sum over the joint angles of how far (radians) they lie outside the soft anatomical
     bounds (``core.cost.SOFT_BOUNDS_DEG``); 0 for an anatomically plausible pose."""
-    from .cost import soft_bounds
-    lo, hi = soft_bounds()
-    a = pose.angles
-    return float(np.sum(np.maximum(a - hi, 0.0) + np.maximum(lo - a, 0.0)))
+    over, under = bounds_excess(pose.angles)
+    return float(np.sum(over + under))
 
 
 def score_fit(tracker, obs, pose):

@@ -140,6 +140,14 @@ def soft_bounds():
     return lo, hi
 
 
+def bounds_excess(angles, lo=None, hi=None):
+    """How far (radians) each joint angle (N_ANGLES,) lies above / below its soft bounds:
+    ``(over, under)``, both >= 0.  ``lo``, ``hi`` default to :func:`soft_bounds`."""
+    if lo is None or hi is None:
+        lo, hi = soft_bounds()
+    return np.maximum(angles - hi, 0.0), np.maximum(lo - angles, 0.0)
+
+
 def robust(d, scale):
     """Cauchy-robust residual of non-negative distances: r = s sqrt(log(1 + (d/s)^2)).
 
@@ -303,9 +311,7 @@ class ChamferCost:
                 Js.append(Jr)
         # soft anatomical bounds on the absolute angles
         if cfg.w_bounds > 0:
-            ang = pose.angles + x[sk.N_ROOT:]
-            over = np.maximum(ang - self.hi, 0.0)
-            under = np.maximum(self.lo - ang, 0.0)
+            over, under = bounds_excess(pose.angles + x[sk.N_ROOT:], self.lo, self.hi)
             rs.append(cfg.w_bounds * (over + under))
             if jac:
                 Jb = np.zeros((sk.N_ANGLES, sk.N_DOF))

@@ -64,7 +64,7 @@ def _disc_mask(shape, centre, radius):
 class LimbFilters:
     """Hands, feet and head particle filters coupled to the fit (module docstring)."""
 
-    def __init__(self, skel, body, cameras, fps=30.0, n=150, weight=40.0, max_spread=0.08,
+    def __init__(self, skel, body, cameras, fps=30.0, n=150, weight=15.0, max_spread=0.08,
                  min_likelihood=0.2, gate=0.25, reach=0.12, seed=0):
         self.skel, self.cameras = skel, list(cameras)
         self.dt = 1.0 / float(fps or 30.0)
@@ -87,9 +87,9 @@ class LimbFilters:
         camera bool silhouettes (optional, to keep background out of the histograms)."""
         kin = sk.forward_kinematics(self.skel, pose)
         centres = self._model_points(kin)
-        groups = {}
+        masks = {}                # (appearance group, camera) -> pixels of its targets
         for t in TARGETS:
-            seg, local, radius = self.points[t]
+            radius = self.points[t][2]
             for ci, (cam, img) in enumerate(zip(self.cameras, images)):
                 if projected is not None:
                     vis = projected[ci][1]                 # (C, 2, N) rim-sample visibility
@@ -104,18 +104,11 @@ class LimbFilters:
                     mask &= sils[ci]
                 if mask.sum() < 4:
                     continue
-                groups.setdefault((APPEARANCE[t], ci), []).append((img, mask))
+                key = (APPEARANCE[t], ci)
+                masks[key] = masks[key] | mask if key in masks else mask
         for g in set(APPEARANCE.values()):
-            per_cam = []
-            for ci, img in enumerate(images):
-                parts = groups.get((g, ci))
-                if parts:
-                    mask = np.zeros(img.shape[:2], bool)
-                    for _, m in parts:
-                        mask |= m
-                    per_cam.append(learn_histogram(img, mask, name=f"camera {self.cameras[ci].name}"))
-                else:
-                    per_cam.append(None)
+            per_cam = [learn_histogram(img, masks[(g, ci)], name=f"camera {self.cameras[ci].name}")
+                       if (g, ci) in masks else None for ci, img in enumerate(images)]
             seen = [h for h in per_cam if h is not None]
             if not seen:
                 continue

@@ -11,7 +11,6 @@ import numpy as np
 from markerless_mocap.core import body as bd
 from markerless_mocap.core import skeleton as sk
 from markerless_mocap.core.camera import Camera
-from markerless_mocap.core.cost import CameraObs, ChamferCost, CostConfig
 from markerless_mocap.core.limb_filters import LimbFilters, target_points
 from markerless_mocap.core.particles import TARGETS
 from markerless_mocap.core.tracker import Tracker, TrackerConfig
@@ -46,19 +45,26 @@ def render(cams, centres, radii, rng):
     return imgs, sils
 
 
-def test_filters_follow_a_hand_the_model_lags_and_pull_the_fit():
-    rng = np.random.default_rng(4)
+def scene(pose, rng):
+    """Generic body in ``pose``: (skel, body, cameras, target points, centres, radii,
+    images, silhouettes) with the targets painted at their true centres."""
     skel = sk.Skeleton.generic()
     body = bd.make_body(skel, 17)
     cams = cameras()
-    pose = sk.Pose.rest(root_t=(0, 0, 0.93), yaw=0.2)
-    pose.angles[sk.DOF["l_upper_arm.y"] - 6] = -0.9          # arms away from the body
-    pose.angles[sk.DOF["r_upper_arm.y"] - 6] = 0.9
     kin = sk.forward_kinematics(skel, pose)
     pts = target_points(body)
     centres = {t: kin.o[s] + kin.R[s] @ loc for t, (s, loc, _) in pts.items()}
     radii = {t: r for t, (_, _, r) in pts.items()}
     imgs, sils = render(cams, centres, radii, rng)
+    return skel, body, cams, pts, centres, radii, imgs, sils
+
+
+def test_filters_follow_a_hand_the_model_lags_and_pull_the_fit():
+    rng = np.random.default_rng(4)
+    pose = sk.Pose.rest(root_t=(0, 0, 0.93), yaw=0.2)
+    pose.angles[sk.DOF["l_upper_arm.y"] - 6] = -0.9          # arms away from the body
+    pose.angles[sk.DOF["r_upper_arm.y"] - 6] = 0.9
+    skel, body, cams, pts, centres, radii, imgs, sils = scene(pose, rng)
     lf = LimbFilters(skel, body, cams, fps=30.0, n=200, seed=0).start(imgs, pose, sils=sils)
     assert set(lf.histograms) == {"hands", "feet", "head"}
     assert set(lf.mtt.protos) == set(TARGETS)
@@ -76,8 +82,6 @@ def test_filters_follow_a_hand_the_model_lags_and_pull_the_fit():
     k = list(segs).index(pts["l_hand"][0])
     assert np.linalg.norm(targets[k] - true["l_hand"]) < 0.03 and weights[k] == lf.weight
     # the coupling term alone moves the model's hand to the filter's estimate
-    cost = ChamferCost(skel, body, [], CostConfig())
-    cost.set_point_targets(*coupling)
     t = Tracker(skel, body, TrackerConfig(collisions=False))
     fitted, _ = t.fit([], pose, prior_pose=pose, points=coupling)
     kin2 = sk.forward_kinematics(skel, fitted)
@@ -89,16 +93,8 @@ def test_filters_follow_a_hand_the_model_lags_and_pull_the_fit():
 
 def test_far_estimates_are_not_used():
     """An estimate further than ``gate`` from the predicted model point is left out."""
-    rng = np.random.default_rng(2)
-    skel = sk.Skeleton.generic()
-    body = bd.make_body(skel, 17)
-    cams = cameras()
     pose = sk.Pose.rest(root_t=(0, 0, 0.93))
-    kin = sk.forward_kinematics(skel, pose)
-    pts = target_points(body)
-    centres = {t: kin.o[s] + kin.R[s] @ loc for t, (s, loc, _) in pts.items()}
-    radii = {t: r for t, (_, _, r) in pts.items()}
-    imgs, sils = render(cams, centres, radii, rng)
+    skel, body, cams, _, _, _, imgs, sils = scene(pose, np.random.default_rng(2))
     lf = LimbFilters(skel, body, cams, gate=0.0, seed=0).start(imgs, pose, sils=sils)
     assert lf.step(imgs, pose, sils=sils) is None
     assert all(not used for _, used in lf.last.values())
