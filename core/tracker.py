@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import skeleton as sk
-from .cost import ChamferCost, CostConfig, levenberg_marquardt
+from .cost import ChamferCost, CostConfig, levenberg_marquardt, soft_bounds
 from .joints import REQUIRED_INIT_JOINTS
 
 
@@ -177,6 +177,16 @@ class TrackerConfig:
     particle_filters: bool = False  #: hands / feet / head colour particle filters pull the fit (thesis ch. 8)
     pf_weight: float = 15.0         #: per metre, coupling of a confident filter estimate
     fps: float = 30.0               #: frame rate of the take (the filters' time step)
+    #: mirror hypotheses tried after every frame's fit: each DOF negated (when the mirror
+    #: lies within its soft bounds and the angle is at least ``flip_min_deg``), refitted,
+    #: kept when it explains the images better (coverage + near fraction).  The forward /
+    #: backward swing of an arm projects alike in cameras in front of and behind the
+    #: actor, and an elbow bent backwards follows a forearm bent forwards in side views:
+    #: both are local minima the fit does not leave (2.0 m walker from its joints:
+    #: 50 -> 17 mm, wrists 150 -> 22 mm).  Empty: off.
+    limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
+    flip_min_deg: float = 2.0
+    flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
 
 
 @dataclass
@@ -191,6 +201,7 @@ class FrameResult:
     penetration_m: float = 0.0    #: deepest interpenetration between non-adjacent cones
     recovered: bool = False       #: this frame was re-fitted after being flagged lost
     coupled: tuple = ()           #: targets of the particle filters that pulled this frame's fit
+    flipped: tuple = ()           #: mirror hypotheses (TrackerConfig.limb_flips) kept this frame
 
 
 class Tracker:
@@ -339,6 +350,8 @@ class Tracker:
             pose, info2 = self.refine_oriented(obs, pose, images)
             info = {**info, "iterations": info["iterations"] + info2["iterations"]}
         res = self._result(obs, pose, info["iterations"])
+        if self.cfg.limb_flips:
+            res = self.try_flips(obs, res, pred)
         if res.lost and self.cfg.recover:
             res = self.recover(obs, res)
         if self.coupling is not None:
@@ -347,6 +360,33 @@ class Tracker:
             self.last_good = res.pose
         self.history = (self.history + [res.pose])[-3:]
         return res
+
+    def try_flips(self, obs, res, pred):
+        """Mirror hypotheses (``TrackerConfig.limb_flips``): for each listed DOF in turn,
+        negate it in the current best pose, refit every DOF from there, and keep the
+        result when its score (coverage + near fraction) beats the current one.
+        ``res.flipped`` lists the DOFs whose mirror was kept."""
+        lo, hi = soft_bounds()
+        best, s0 = res, res.coverage + res.near_fraction
+        flipped = []
+        for name in self.cfg.limb_flips:
+            k = sk.DOF[name] - sk.N_ROOT
+            a = best.pose.angles[k]
+            if abs(a) < np.radians(self.cfg.flip_min_deg) or not lo[k] <= -a <= hi[k]:
+                continue
+            start = best.pose.copy()
+            start.angles[k] = -a
+            pose, info = self.fit(obs, start, iters=self.cfg.flip_iter, prior_pose=start,
+                                  points=self.coupling)
+            alt = self._result(obs, pose, best.iterations + info["iterations"])
+            sa = alt.coverage + alt.near_fraction
+            if sa > s0:
+                best, s0 = alt, sa
+                flipped.append(name)
+            else:
+                best.iterations = alt.iterations
+        best.flipped = tuple(flipped)
+        return best
 
     def recover(self, obs, res):
         """A frame flagged lost: re-fit hierarchically (root first, then down the chain) from

@@ -1,0 +1,79 @@
+"""core.tracker mirror hypotheses (TrackerConfig.limb_flips).
+
+Synthetic scene: four cameras (front, back, both sides) look at the generic cone body;
+silhouettes are rasterised from the true cones.  The true right arm swings forward with
+the elbow bent; the tracker's previous pose has it swung backward with the elbow bent
+the wrong way -- the mirror image, which the front and back cameras cannot tell apart.
+The plain fit stays there; the mirror hypotheses must bring the hand back."""
+import cv2
+import numpy as np
+
+from markerless_mocap.core import body as bd
+from markerless_mocap.core import rims as rm
+from markerless_mocap.core import skeleton as sk
+from markerless_mocap.core.camera import Camera
+from markerless_mocap.core.cost import CameraObs
+from markerless_mocap.core.features import chamfer_map
+from markerless_mocap.core.pipeline import outside_distance, silhouette_contour
+from markerless_mocap.core.tracker import Tracker, TrackerConfig
+
+
+def _obs(skel, body, pose):
+    kin = sk.forward_kinematics(skel, pose)
+    R, o = body.world_frames(kin)
+    S = rm.cone_surface_points(R, o, body.a, body.b, body.k, body.h, n_theta=72, n_z=40).reshape(-1, 3)
+    out = []
+    for i, az in enumerate((0.0, 90.0, 180.0, 270.0)):
+        a = np.radians(az + 5)
+        cam = Camera.look_at(f"c{i}", (3.5 * np.sin(a), 3.5 * np.cos(a), 1.4), (0, 0, 1.0), (320, 240), fx=300.0)
+        W, H = cam.size
+        uv = np.rint(cam.project(S)).astype(int)
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        sil = np.zeros((H, W), np.uint8)
+        sil[uv[ok, 1], uv[ok, 0]] = 1
+        sil = cv2.morphologyEx(sil, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
+        out.append(CameraObs(cam, chamfer_map(None, sil), np.zeros((0, 2)), sil,
+                             silhouette_contour(sil), outside_distance(sil)))
+    return out
+
+
+def _poses(skel):
+    truth = sk.Pose.rest(root_t=(0, 0, skel.lengths["thigh"] + skel.lengths["shin"]
+                                 + skel.lengths["ankle_height"]))
+    a = truth.angles
+    a[sk.DOF["l_upper_arm.y"] - sk.N_ROOT] = -0.25
+    a[sk.DOF["r_upper_arm.y"] - sk.N_ROOT] = 0.25
+    a[sk.DOF["r_upper_arm.x"] - sk.N_ROOT] = 0.6         # swung forward
+    a[sk.DOF["r_forearm.x"] - sk.N_ROOT] = 0.5           # elbow bent forward
+    start = truth.copy()
+    start.angles[sk.DOF["r_upper_arm.x"] - sk.N_ROOT] = -0.6
+    start.angles[sk.DOF["r_forearm.x"] - sk.N_ROOT] = -0.5
+    return truth, start
+
+
+def _wrist_error(skel, pose, truth):
+    e = [sk.joint_positions(skel, sk.forward_kinematics(skel, p), ("r_wrist",))[0] for p in (pose, truth)]
+    return float(np.linalg.norm(e[0] - e[1]))
+
+
+def _track(flips):
+    skel = sk.Skeleton.generic()
+    body = bd.make_body(skel, 17)
+    truth, start = _poses(skel)
+    obs = _obs(skel, body, truth)
+    t = Tracker(skel, body, TrackerConfig(limb_flips=flips, collisions=False, recover=False))
+    t.history = [start]
+    return skel, truth, t.track(obs)
+
+
+def test_plain_fit_stays_in_the_mirror_basin():
+    skel, truth, res = _track(())
+    assert _wrist_error(skel, res.pose, truth) > 0.15
+    assert res.flipped == ()
+
+
+def test_mirror_hypotheses_bring_the_arm_back():
+    skel, truth, res = _track(TrackerConfig().limb_flips)
+    assert _wrist_error(skel, res.pose, truth) < 0.05
+    assert "r_upper_arm.x" in res.flipped
+    assert res.coverage > 0.9
