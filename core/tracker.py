@@ -376,7 +376,7 @@ class Tracker:
                 continue
             start = best.pose.copy()
             start.angles[k] = -a
-            pose, info = self.fit(obs, start, iters=self.cfg.flip_iter, prior_pose=start,
+            pose, info = self.fit(obs, start, iters=self.cfg.flip_iter, prior_pose=pred,
                                   points=self.coupling)
             alt = self._result(obs, pose, best.iterations + info["iterations"])
             sa = alt.coverage + alt.near_fraction
