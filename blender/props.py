@@ -112,6 +112,19 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
         description="Colour particle filters on the hands, feet and head pull the model's limb ends",
         default=False,
     )
+    use_limb_flips: BoolProperty(
+        name="Mirror Hypotheses",
+        description="After each frame's fit, also try each arm swung the other way and each elbow "
+                    "bent the other way, and keep what explains the images better "
+                    "(about 0.3 s per frame slower)",
+        default=True,
+    )
+    use_reinit: BoolProperty(
+        name="Re-initialise When Lost",
+        description="After 3 frames in a row flagged lost, find the actor again from the visual hull "
+                    "and refit, so the take continues instead of drifting",
+        default=True,
+    )
     use_sizing: BoolProperty(
         name="Size Girths",
         description="Scale the cone girths to the first frame's silhouettes before tracking",

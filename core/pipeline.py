@@ -97,6 +97,8 @@ class TakeResult:
     coverage: list = field(default_factory=list)
     recovered: list = field(default_factory=list)      #: video frame indices re-fitted after a loss
     coupled: list = field(default_factory=list)        #: per frame, particle-filter targets used in the fit
+    flipped: dict = field(default_factory=dict)        #: mirror hypothesis DOF -> frames where it was kept
+    reinitialised: list = field(default_factory=list)  #: video frame indices re-initialised after a run of losses
     config: object = None                              #: the TrackerConfig used
     skel: object = None
     body: object = None
@@ -115,6 +117,10 @@ class TakeResult:
         self.coupled.append(tuple(res.coupled))
         if res.recovered:
             self.recovered.append(int(frame))
+        if res.reinitialised:
+            self.reinitialised.append(int(frame))
+        for d in res.flipped:
+            self.flipped.setdefault(d, []).append(int(frame))
         if res.lost:
             self.lost.append(int(frame))
 
@@ -131,6 +137,10 @@ class TakeResult:
             "collisions": {"on": on("collisions"),
                            "max_penetration_m": float(max(self.penetration_m)) if self.penetration_m else 0.0},
             "recovery": {"on": on("recover"), "recovered_frames": list(self.recovered)},
+            "reinitialisation": {"after_lost_frames": getattr(cfg, "reinit_after", None),
+                                 "reinitialised_frames": list(self.reinitialised)},
+            "mirror_hypotheses": {"dofs": list(getattr(cfg, "limb_flips", ()) or ()),
+                                  "kept_frames": {d: list(v) for d, v in sorted(self.flipped.items())}},
             "oriented_edges": {"on": on("oriented_edges")},
             "particle_filters": {"on": on("particle_filters"),
                                  "coupled_fraction": {t: v / n for t, v in sorted(counts.items())}},

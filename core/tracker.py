@@ -187,6 +187,16 @@ class TrackerConfig:
     limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     flip_min_deg: float = 2.0
     flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
+    #: frames in a row still lost after the hierarchical recovery before the tracker
+    #: re-initialises (core.autoinit.reinitialise: root re-found from the visual hull, yaw
+    #: searched around the last good heading, from the last good angles and the generic
+    #: A-pose); 0 disables
+    reinit_after: int = 3
+
+
+def _loss_score(r):
+    """Lower is better: unexplained silhouette outline (x 20) + median residual (px)."""
+    return (1 - r.coverage) * 20 + r.residual_px + (0 if np.isfinite(r.residual_px) else 1e9)
 
 
 @dataclass
@@ -202,6 +212,7 @@ class FrameResult:
     recovered: bool = False       #: this frame was re-fitted after being flagged lost
     coupled: tuple = ()           #: targets of the particle filters that pulled this frame's fit
     flipped: tuple = ()           #: mirror hypotheses (TrackerConfig.limb_flips) kept this frame
+    reinitialised: bool = False   #: re-initialised from the visual hull after a run of lost frames
 
 
 class Tracker:
@@ -216,6 +227,7 @@ class Tracker:
         self.collisions = None
         self.limbs = None        # core.limb_filters.LimbFilters once started (particle_filters)
         self.coupling = None     # this frame's filter targets used in the fit
+        self.lost_run = 0        # frames in a row flagged lost (after recovery)
         if self.cfg.collisions:
             from .collisions import CollisionModel
             self.collisions = CollisionModel(body)
@@ -354,6 +366,9 @@ class Tracker:
             res = self.try_flips(obs, res, pred)
         if res.lost and self.cfg.recover:
             res = self.recover(obs, res)
+        self.lost_run = self.lost_run + 1 if res.lost else 0
+        if res.lost and self.cfg.reinit_after and self.lost_run >= self.cfg.reinit_after:
+            res = self.reinitialise(obs, res)
         if self.coupling is not None:
             res.coupled = tuple(t for t, (_, used) in self.limbs.last.items() if used)
         if not res.lost:
@@ -401,12 +416,27 @@ class Tracker:
             its += info["iterations"]
         alt = self._result(obs, pose, its)
 
-        def score(r):
-            return (1 - r.coverage) * 20 + r.residual_px + (0 if np.isfinite(r.residual_px) else 1e9)
-        if score(alt) < score(res):
+        if _loss_score(alt) < _loss_score(res):
             alt.recovered = True
             return alt
         res.iterations = its
+        return res
+
+    def reinitialise(self, obs, res):
+        """A run of ``reinit_after`` lost frames: re-initialise with the automatic start's
+        machinery (core.autoinit.reinitialise) and keep the result when it explains the
+        images better (the recovery's score).  ``res.reinitialised`` tells; the run of lost
+        frames restarts either way, so a take that cannot be re-found is retried every
+        ``reinit_after`` frames, not every frame."""
+        from .autoinit import reinitialise
+        history = list(self.history)
+        start = self.last_good if self.last_good is not None else history[-1]
+        pose = reinitialise(self, obs, start)
+        alt = self._result(obs, pose, res.iterations)
+        self.history, self.lost_run = history, 0
+        if _loss_score(alt) < _loss_score(res):
+            alt.reinitialised = True
+            return alt
         return res
 
     def _result(self, obs, pose, its):

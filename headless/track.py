@@ -45,6 +45,10 @@ def add_arguments(p):
     p.add_argument("--no-sizing", action="store_true", help="keep the generic cone girths (no silhouette sizing)")
     p.add_argument("--particle-filters", action="store_true",
                    help="colour particle filters on hands, feet and head pull the model's limb ends")
+    p.add_argument("--no-mirror-hypotheses", action="store_true",
+                   help="do not try each arm swung / elbow bent the other way after each frame's fit")
+    p.add_argument("--no-reinit", action="store_true",
+                   help="do not re-initialise from the visual hull after 3 lost frames in a row")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -77,7 +81,9 @@ def _config(args):
     return TrackerConfig(oriented_edges=getattr(args, "oriented_edges", False),
                          collisions=not getattr(args, "no_collisions", False),
                          size_from_silhouettes=not getattr(args, "no_sizing", False),
-                         particle_filters=getattr(args, "particle_filters", False))
+                         particle_filters=getattr(args, "particle_filters", False),
+                         limb_flips=() if getattr(args, "no_mirror_hypotheses", False) else TrackerConfig.limb_flips,
+                         reinit_after=0 if getattr(args, "no_reinit", False) else TrackerConfig.reinit_after)
 
 
 def run(args):

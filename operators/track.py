@@ -346,6 +346,8 @@ def tracker_config(settings):
     return TrackerConfig(collisions=settings.use_collisions, oriented_edges=settings.use_oriented_edges,
                          particle_filters=settings.use_particle_filters,
                          size_from_silhouettes=settings.use_sizing,
+                         limb_flips=TrackerConfig.limb_flips if settings.use_limb_flips else (),
+                         reinit_after=TrackerConfig.reinit_after if settings.use_reinit else 0,
                          fps=settings.footage_fps or TrackerConfig.fps)
 
 

@@ -94,6 +94,31 @@ def test_auto_initialise_and_reinitialise(frame0):
     assert tr.history and tr.history[-1] is p2
 
 
+def test_tracker_reinitialises_after_a_run_of_lost_frames(frame0):
+    """The tracker's own path: frames still lost after recovery, ``reinit_after`` of them
+    in a row, trigger core.autoinit.reinitialise; the report lists the frame."""
+    from markerless_mocap.core.pipeline import TakeResult
+    from markerless_mocap.core.tracker import TrackerConfig
+    cams, images, obs, gt = frame0
+    skel, body, pose, _ = ai.auto_initialise(cams, obs, n_yaws=4, keep=1, size=False)
+    bad = pose.copy()
+    bad.root_R = sk.rot_axis(2, np.radians(150)) @ bad.root_R
+    bad.root_t = bad.root_t + np.array([0.9, 0.6, 0.0])       # off the silhouettes
+    cfg = TrackerConfig(reinit_after=2, recover=False, limb_flips=())
+    tr = Tracker(skel, body, cfg)
+    tr.history = [bad]
+    tr.last_good = bad
+    state = TakeResult(config=cfg)
+    first = tr.track(obs)
+    assert first.lost and not first.reinitialised
+    state.record(0, first, np.zeros((15, 3)))
+    second = tr.track(obs)
+    state.record(1, second, np.zeros((15, 3)))
+    assert second.reinitialised and not second.lost
+    assert _mpjpe(skel, second.pose, gt) < 0.07
+    assert state.extensions_report()["reinitialisation"]["reinitialised_frames"] == [1]
+
+
 def test_refuses_poor_fit(frame0):
     cams, _, obs, _ = frame0
     # silhouettes that are a filled block: the hull is a box, the model cannot explain it
