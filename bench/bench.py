@@ -138,9 +138,10 @@ def main(argv=None):
 
 
 ABLATION = (
-    ("default (collisions on, recovery on)", {}),
+    ("default (collisions, recovery, re-initialisation, mirror hypotheses on)", {}),
     ("collisions off", {"collisions": False}),
-    ("lost-frame recovery off", {"recover": False}),
+    ("lost-frame recovery and re-initialisation off", {"recover": False, "reinit_after": 0}),
+    ("mirror hypotheses off", {"limb_flips": ()}),
     ("+ oriented-edge refinement", {"oriented_edges": True}),
     ("+ hand/foot/head particle filters", {"particle_filters": True}),
     ("all on (+ oriented edges + particle filters)", {"oriented_edges": True, "particle_filters": True}),

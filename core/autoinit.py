@@ -13,8 +13,9 @@ silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.m
    ``keep`` are fitted through the whole hierarchy and the best score wins.  Score =
    fraction of the silhouette outline explained by the model (coverage) + fraction of
    visible model samples near an image contour.
-3. **Sizing**: segment lengths by a chamfer fit of the length parameters jointly with
-   the pose (:func:`refine_lengths`), then the cones (core.sizing.size_body: silhouette
+3. **Sizing**: leg length from floor contact (:func:`legs_to_floor`: the soles of a
+   standing actor touch the floor), optionally segment lengths by a chamfer fit of the
+   length parameters jointly with the pose (:func:`refine_lengths`, off), then the cones (core.sizing.size_body: silhouette
    widths then colour variance, alternated with pose fits), then a final full refit.
 4. **Report**: score margin best vs second-best orientation, residual, coverage,
    hull height.  Refuses (MocapInputError) when fewer than 2 cameras have a
@@ -340,10 +341,42 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
     return s, b, poses
 
 
+# ============================================================================ legs from the floor
+
+def legs_to_floor(tracker, obs, pose, floor, iters=3, tol=0.005, max_change=0.25):
+    """Leg length from floor contact, for a start where the actor stands on both feet.
+
+    The fitted pelvis is placed by the trunk's contours; the hip joints then hang at a
+    height the images do fix, whereas the knee and the hip joint's height are barely
+    observable on straight legs (chamfer scans on the 2.0 m walker were flat within
+    +-6 cm).  Standing, the soles touch the floor: each ankle joint is ``ankle_height``
+    above it.  The mean height error of the two ankles is taken off thigh and shin in
+    proportion, the model refitted, ``iters`` times or until the change is below ``tol``
+    (m); the total change is clipped to ``max_change`` of the leg.  Updates the tracker's
+    skeleton and body; returns (pose, total change in metres)."""
+    total = 0.0
+    for _ in range(iters):
+        skel = tracker.skel
+        L = dict(skel.lengths)
+        J = sk.joint_positions(skel, sk.forward_kinematics(skel, pose), ("l_ankle", "r_ankle"))
+        delta = float(np.mean(J[:, 2]) - floor - L["ankle_height"])      # > 0: feet above the floor
+        leg = L["thigh"] + L["shin"]
+        delta = float(np.clip(delta, -max_change * leg - total, max_change * leg - total))
+        if abs(delta) < tol:
+            break
+        for k in ("thigh", "shin"):
+            L[k] *= (leg + delta) / leg
+        total += delta
+        tracker.skel = sk.Skeleton.from_lengths(L)
+        tracker.set_body(rebody(tracker.skel, tracker.body))
+        pose = _hier_fit(tracker, obs, pose, (ALL,), tracker.cfg.init_iter)
+    return pose, total
+
+
 # ============================================================================ the entry points
 
 def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
-                    size=True, lengths=False):
+                    size=True, lengths=False, floor_contact=True):
     """Find, orient, pose and size the actor from one frame.
 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
@@ -395,6 +428,9 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
             frames = [(pose, obs, images if images is not None else [None] * len(obs))]
             body, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
             pose = poses[0]
+    if floor_contact:
+        pose, dleg = legs_to_floor(tracker, obs, pose, hull["floor"])
+        report["leg_length_change_m"] = dleg
     pose = _hier_fit(tracker, obs, pose, (ALL,), cfg.init_iter)
     report["alternative"] = (_hier_fit(tracker, obs, other[0][-1], HIERARCHY[2:], cfg.init_iter)
                              if other else None)

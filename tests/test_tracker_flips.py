@@ -81,3 +81,33 @@ def test_mirror_hypotheses_bring_the_arm_back():
     assert _wrist_error(skel, res[0].pose, truth) < 0.08
     assert _wrist_error(skel, res[1].pose, truth) < 0.05
     assert res[1].coverage > 0.95
+
+
+def test_legs_to_floor_shortens_legs_that_reach_through_the_floor():
+    """core.autoinit.legs_to_floor: the model's legs are 8 cm too long for the (standing)
+    actor; after the fit the ankles sink below the floor; the legs are shortened until the
+    soles touch it."""
+    from markerless_mocap.core.autoinit import legs_to_floor
+    true = sk.Skeleton.generic()
+    body = bd.make_body(true, 17)
+    truth, _ = _poses(true)
+    truth.angles[sk.DOF["r_upper_arm.x"] - sk.N_ROOT] = 0.0
+    truth.angles[sk.DOF["r_forearm.x"] - sk.N_ROOT] = 0.0
+    obs = _obs(true, body, truth)
+    L = dict(true.lengths)
+    L["thigh"] += 0.04
+    L["shin"] += 0.04
+    long = sk.Skeleton.from_lengths(L)
+    t = Tracker(long, bd.make_body(long, 17), TrackerConfig(collisions=False))
+    start = truth.copy()
+    start.root_t = start.root_t + [0, 0, 0.08]
+    pose, _ = t.fit(obs, start, iters=20, prior_pose=start)
+    ank = lambda s, p: sk.joint_positions(s, sk.forward_kinematics(s, p), ("l_ankle", "r_ankle"))[:, 2]  # noqa: E731
+    assert ank(long, pose).mean() < true.lengths["ankle_height"] - 0.02      # through the floor
+    pose, change = legs_to_floor(t, obs, pose, floor=0.0)
+    # the refits let the pelvis sink ~3 cm into the trunk's silhouette, so the legs end
+    # up ~3 cm short rather than exact: half the start's error or better
+    assert -0.12 < change < -0.04
+    assert abs(ank(t.skel, pose).mean() - true.lengths["ankle_height"]) < 0.01
+    leg = t.skel.lengths["thigh"] + t.skel.lengths["shin"]
+    assert abs(leg - (true.lengths["thigh"] + true.lengths["shin"])) < 0.04
