@@ -22,6 +22,7 @@ OPERATOR_NAMES = (
     "studio",
     "build_body",
     "initialise",
+    "auto_init",
     "track",
     "clean",
     "retarget",

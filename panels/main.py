@@ -20,6 +20,7 @@ OP_EXPORT_RIG = "mocap.export_rig"
 OP_IMPORT_FOOTAGE = "mocap.import_footage"
 OP_BUILD_BODY = "mocap.build_body"
 OP_INITIALISE = "mocap.initialise"
+OP_AUTO_INIT = "mocap.auto_initialise"
 OP_TRACK = "mocap.track"
 OP_CLEAN = "mocap.clean"
 OP_RETARGET = "mocap.retarget"
@@ -205,6 +206,7 @@ class MOCAP_PT_initialise(_MocapStepPanel, bpy.types.Panel):
         layout = self.layout
         _status_line(layout, *initialise_status(context.scene))
         operator_button(layout, OP_INITIALISE, "Initialise Pose", icon='POSE_HLT')
+        operator_button(layout, OP_AUTO_INIT, "Automatic Start", icon='AUTO')
 
 
 class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):

@@ -20,13 +20,15 @@ from markerless_mocap.core.video import FrameSource, open_footage  # noqa: E402
 HEIGHT = 1.60
 
 
+#: a small take of an actor off the generic build (shared with test_operators_auto_init)
+AUTO_TAKE = dict(motion="arms", n_cameras=4, resolution=(320, 240), frames=3, seed=1, samples=1,
+                 actor={"height": HEIGHT, "girth": 1.15})
+
+
 @pytest.fixture(scope="module")
-def frame0(tmp_path_factory):
-    from markerless_mocap.studio.actor import ActorParams
-    from markerless_mocap.studio.take import make_take
-    d = str(tmp_path_factory.mktemp("autoinit") / "take")
-    make_take(d, motion="arms", n_cameras=4, resolution=(320, 240), frames=3, seed=1, samples=1,
-              actor=ActorParams(height=HEIGHT, girth=1.15))
+def frame0():
+    from test_operators_body import cached_take
+    d = cached_take(**AUTO_TAKE)
     cams = load_calibration(os.path.join(d, "calib.toml"))
     src = open_footage([os.path.join(d, "videos", f"{c.name}.mp4") for c in cams], cams)
     plates = [FrameSource(os.path.join(d, "plates", f"{c.name}.mp4")) for c in cams]

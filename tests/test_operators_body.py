@@ -33,13 +33,20 @@ def tiny_take():
     env = os.environ.get("MOCAP_TEST_TAKE")
     if env:
         return env
-    key = hashlib.sha1(json.dumps(TAKE_ARGS, sort_keys=True).encode()).hexdigest()[:10]
-    path = os.path.join(tempfile.gettempdir(), f"mocap_tiny_take_{key}")
+    return cached_take(**TAKE_ARGS)
+
+
+def cached_take(actor=None, **args):
+    """A studio take rendered once into the temp folder, keyed by its arguments (``actor``:
+    a dict of studio.actor.ActorParams fields)."""
+    key = hashlib.sha1(json.dumps([args, actor], sort_keys=True).encode()).hexdigest()[:10]
+    path = os.path.join(tempfile.gettempdir(), f"mocap_take_{key}")
     if not os.path.exists(os.path.join(path, "take.json")):
+        from markerless_mocap.studio.actor import ActorParams
         from markerless_mocap.studio.take import make_take
         tmp = tempfile.mkdtemp(prefix=".take-", dir=tempfile.gettempdir())
         try:
-            make_take(tmp, **TAKE_ARGS)
+            make_take(tmp, **args, **({"actor": ActorParams(**actor)} if actor else {}))
             if not os.path.exists(os.path.join(path, "take.json")):
                 shutil.rmtree(path, ignore_errors=True)
                 os.replace(tmp, path)

@@ -1,0 +1,131 @@
+"""Automatic Start: find, orient, pose and size the actor on the current frame from the
+silhouettes alone (``mocap.auto_initialise``), the button for ``--init auto``.
+
+Reads the rig and footage of the scene (``operators.track.read_inputs``), computes the
+frame's silhouettes and edges (``core.pipeline.observe``, background from each camera's
+plate if it has one, else learnt from the footage) and runs
+``core.autoinit.auto_initialise``: visual hull, orientation search of a generic A-pose
+model, hierarchical fit, leg length from floor contact, cone sizing.  The result is a
+new body armature (the scene's existing body is kept unless ``replace``), posed and keyed
+on the frame, stored as initialised for Track, with the start's confidence report on the
+armature (custom property ``mocap_auto_init``, JSON).  When it cannot start (no actor in
+two cameras, a hull that is not a standing person, a poor fit) it reports why and changes
+nothing.
+
+Unlike ``--init auto``, the button sees one frame: it cannot run the front / back check
+over the first frames, so the report's ``runner_up_yaw_deg`` and ``score_margin`` say
+how close the other facing came.
+"""
+import json
+
+import bpy
+from bpy.props import BoolProperty
+
+from ..blender import armature
+from ..blender import body_io
+from ..core.autoinit import auto_initialise
+from ..core.errors import MocapInputError
+from ..core.pipeline import observe
+from .track import _backgrounds, active_job, read_inputs, tracker_config
+
+
+def auto_start(scene, frame=None, replace=False):
+    """Run the automatic start on ``frame`` (default: the current frame) and build the body
+    armature from it.  Returns ``(object, report dict)``; raises MocapInputError /
+    FootageError (nothing changed) when it cannot start."""
+    frame = scene.frame_current if frame is None else int(frame)
+    inputs = read_inputs(scene)
+    if frame not in inputs.valid_frames():
+        raise MocapInputError(f"automatic start: frame {frame} has no footage in every camera")
+    model = int(scene.mocap.model_variant)
+    config = tracker_config(scene.mocap)
+    sources, plates = inputs.open()
+    try:
+        bgs = _backgrounds(inputs, sources, plates)
+        images = inputs.read_images(sources, frame)
+        obs = observe(images, inputs.cameras, bgs)
+    finally:
+        for s in sources + [p for p in plates if p is not None]:
+            s.close()
+    try:
+        skel, body, pose, report = auto_initialise(inputs.cameras, obs, model=model, images=images,
+                                                   config=config)
+    except MocapInputError as e:
+        raise MocapInputError(f"frame {frame}: {e}") from e
+    report.pop("alternative", None)
+    old = scene.mocap.body_object
+    name = old.name if (old is not None and replace) else armature.ARMATURE_NAME
+    if old is not None and replace:
+        armature.remove_armature(old)
+    obj = armature.build_armature(scene, skel, body, name=name, replace=False)
+    body_io.store_model(obj, skel, body, model)
+    body_io.apply_pose(obj, skel, pose)
+    body_io.key_current_pose(obj, frame)
+    obj["mocap_init_frame"] = frame
+    obj["mocap_init_pose"] = [float(v) for v in pose.as_vector()]
+    obj["mocap_init_residual"] = float(min(report["residual_px"], 1e3))
+    obj["mocap_auto_init"] = json.dumps(report)
+    scene.mocap.body_object = obj
+    scene.mocap.initialised = True
+    return obj, report
+
+
+class MOCAP_OT_auto_initialise(bpy.types.Operator):
+    """Find, orient, pose and size the actor on the current frame from the silhouettes alone
+    (the actor standing in an A- or T-pose); builds a new body armature"""
+
+    bl_idname = "mocap.auto_initialise"
+    bl_label = "Automatic Start"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    replace: BoolProperty(name="Replace", default=False,
+                          description="Replace the scene's body armature (else a new one is built "
+                                      "and the old one kept)")
+
+    @classmethod
+    def poll(cls, context):
+        from ..blender import footage as bfootage
+        from .import_rig import rig_objects
+        if active_job() is not None:
+            cls.poll_message_set("Tracking is running")
+            return False
+        scene = context.scene
+        if getattr(scene, "mocap", None) is None:
+            cls.poll_message_set("Add-on settings missing")
+            return False
+        objs = rig_objects(scene)
+        if not objs:
+            cls.poll_message_set("Import a camera rig first")
+            return False
+        ok, why = bfootage.footage_status(scene, objs)
+        if not ok:
+            cls.poll_message_set(why[0].upper() + why[1:])
+            return False
+        return True
+
+    def execute(self, context):
+        scene = context.scene
+        old = scene.mocap.body_object
+        try:
+            if context.mode != 'OBJECT':
+                bpy.ops.object.mode_set(mode='OBJECT')
+            obj, rep = auto_start(scene, replace=self.replace)
+        except MocapInputError as e:      # FootageError is one
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        msg = (f"Automatic start on frame {scene.frame_current}: {obj.name}, {rep['hull_height_m']:.2f} m tall, "
+               f"facing {rep['yaw_deg']:.0f} deg, {100 * rep['coverage']:.0f}% of the outline explained, "
+               f"residual {rep['residual_px']:.1f} px")
+        if not rep["confident"]:
+            msg += (" -- not confident" + (f": the model facing {rep['runner_up_yaw_deg']:.0f} deg scored "
+                                          f"within {rep['score_margin']:.2f}" if rep["score_margin"] is not None
+                                          else "") + "; check the pose before tracking")
+        if old is not None and not self.replace:
+            msg += f" ({old.name} kept)"
+        self.report({'INFO'} if rep["confident"] else {'WARNING'}, msg)
+        return {'FINISHED'}
+
+
+CLASSES = (
+    MOCAP_OT_auto_initialise,
+)

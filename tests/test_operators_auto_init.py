@@ -1,0 +1,67 @@
+"""mocap.auto_initialise (the Automatic Start button): a new body armature sized, posed,
+keyed and initialised from the current frame's silhouettes, the artist's body kept; a
+clear refusal that changes nothing.  (The core refusals -- no actor in two cameras, a
+poor fit -- are tested in test_autoinit.)"""
+import json
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from test_autoinit import AUTO_TAKE, HEIGHT  # noqa: E402
+from test_operators_body import cached_take  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def take(addon):
+    return cached_take(**AUTO_TAKE)
+
+
+@pytest.fixture
+def loaded(scene, take):
+    assert bpy.ops.mocap.import_rig(filepath=os.path.join(take, "calib.toml")) == {'FINISHED'}
+    assert bpy.ops.mocap.import_footage(directory=os.path.join(take, "videos")) == {'FINISHED'}
+    return scene
+
+
+def test_poll_says_why(scene):
+    assert not bpy.ops.mocap.auto_initialise.poll()
+
+
+def test_automatic_start_builds_and_initialises_a_body(loaded, take):
+    from markerless_mocap.blender import body_io
+    from markerless_mocap.core import skeleton as sk
+    from markerless_mocap.core.joints import LIMB_JOINTS, TRC_JOINTS
+    from markerless_mocap.core.trc import read_trc
+    from markerless_mocap.operators import track as T
+    scene = loaded
+    scene.frame_set(scene.frame_start)
+    assert bpy.ops.mocap.build_body(proportions='HEIGHT') == {'FINISHED'}
+    mine = scene.mocap.body_object
+    assert bpy.ops.mocap.auto_initialise() == {'FINISHED'}
+    obj = scene.mocap.body_object
+    assert obj is not mine and mine.name in bpy.data.objects          # the artist's body is kept
+    assert scene.mocap.initialised and obj["mocap_init_frame"] == scene.frame_start
+    rep = json.loads(obj["mocap_auto_init"])
+    for k in ("confident", "coverage", "residual_px", "hull_height_m", "yaw_deg", "score_margin"):
+        assert k in rep
+    assert abs(rep["hull_height_m"] - HEIGHT) < 0.15      # 3 cm voxels, 320x240: ~1.71 m
+    skel, body, _ = body_io.read_model(obj)
+    pose = body_io.read_pose(obj, skel)
+    E = sk.joint_positions(skel, sk.forward_kinematics(skel, pose), TRC_JOINTS)
+    gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"][0]
+    ii = [TRC_JOINTS.index(n) for n in LIMB_JOINTS]
+    assert np.linalg.norm(E[ii] - gt[ii], axis=1).mean() < 0.06
+    ok, why = T.track_ready(scene)                   # Track can run from it
+    assert ok, why
+
+
+def test_refusal_changes_nothing(loaded):
+    scene = loaded
+    n_objects = len(bpy.data.objects)
+    scene.frame_set(scene.frame_start + 500)         # past the end of the footage
+    with pytest.raises(RuntimeError, match="frame 501 has no footage"):
+        bpy.ops.mocap.auto_initialise()
+    assert len(bpy.data.objects) == n_objects and not scene.mocap.initialised
