@@ -424,8 +424,8 @@ class Tracker:
 
     def reinitialise(self, obs, res):
         """A run of ``reinit_after`` lost frames: re-initialise with the automatic start's
-        machinery (core.autoinit.reinitialise) and keep the result when it explains the
-        images better (the recovery's score).  ``res.reinitialised`` tells; the run of lost
+        machinery (core.autoinit.reinitialise) and keep the result when it is not flagged
+        lost and explains the images better (the recovery's score).  ``res.reinitialised`` tells; the run of lost
         frames restarts either way, so a take that cannot be re-found is retried every
         ``reinit_after`` frames, not every frame."""
         from .autoinit import reinitialise
@@ -434,7 +434,7 @@ class Tracker:
         pose = reinitialise(self, obs, start)
         alt = self._result(obs, pose, res.iterations)
         self.history, self.lost_run = history, 0
-        if _loss_score(alt) < _loss_score(res):
+        if not alt.lost and _loss_score(alt) < _loss_score(res):
             alt.reinitialised = True
             return alt
         return res
