@@ -250,5 +250,10 @@ def test_gauss_newton_pushes_the_arm_out(model):
     kin = sk.forward_kinematics(skel, pose, x)
     depth, _ = cm.max_penetration(kin, body, non_adjacent_only=False)
     assert depth < 1e-3
-    # pushed out by abducting the arm back towards the rest pose
-    assert x[sk.DOF["l_upper_arm.y"]] < -0.2
+    # pushed out: the forearm that pierced the trunk now lies further from the trunk's axis
+    # (which way the arm leaves -- abduction, or flexion for a longer arm -- is the solver's)
+    def off_axis(k):
+        w = sk.joint_positions(skel, k, ("l_elbow", "l_wrist")).mean(0)
+        d = pose.root_R.T @ (w - pose.root_t)
+        return float(np.hypot(d[0], d[1]))
+    assert off_axis(kin) > off_axis(sk.forward_kinematics(skel, pose)) + 0.03
