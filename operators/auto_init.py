@@ -26,7 +26,7 @@ from ..blender import body_io
 from ..core.autoinit import auto_initialise
 from ..core.errors import MocapInputError
 from ..core.pipeline import observe
-from .track import _backgrounds, active_job, read_inputs, tracker_config
+from .track import _backgrounds, active_job, footage_ready, read_inputs, tracker_config
 
 
 def auto_start(scene, frame=None, replace=False):
@@ -84,24 +84,16 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        from ..blender import footage as bfootage
-        from .import_rig import rig_objects
         if active_job() is not None:
             cls.poll_message_set("Tracking is running")
             return False
-        scene = context.scene
-        if getattr(scene, "mocap", None) is None:
+        if getattr(context.scene, "mocap", None) is None:
             cls.poll_message_set("Add-on settings missing")
             return False
-        objs = rig_objects(scene)
-        if not objs:
-            cls.poll_message_set("Import a camera rig first")
-            return False
-        ok, why = bfootage.footage_status(scene, objs)
+        ok, why = footage_ready(context.scene)
         if not ok:
-            cls.poll_message_set(why[0].upper() + why[1:])
-            return False
-        return True
+            cls.poll_message_set(why)
+        return ok
 
     def execute(self, context):
         scene = context.scene

@@ -393,14 +393,22 @@ def active_job():
     return _ACTIVE["job"]
 
 
-def track_ready(scene):
-    """``(ready, why)`` for poll: rig, footage for every camera, body, initialised."""
+def footage_ready(scene):
+    """``(ready, why)`` for poll: a camera rig with footage for every camera."""
     objs = rig_objects(scene)
     if not objs:
         return False, "Import a camera rig first"
     ok, why = bfootage.footage_status(scene, objs)
     if not ok:
         return False, why[0].upper() + why[1:]
+    return True, ""
+
+
+def track_ready(scene):
+    """``(ready, why)`` for poll: rig, footage for every camera, body, initialised."""
+    ok, why = footage_ready(scene)
+    if not ok:
+        return False, why
     m = getattr(scene, "mocap", None)
     if m is None or m.body_object is None:
         return False, "Build the body first"
