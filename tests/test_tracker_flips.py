@@ -5,11 +5,10 @@ silhouettes are rasterised from the true cones.  The true right arm swings forwa
 the elbow bent; the tracker's previous pose has it swung backward with the elbow bent
 the wrong way -- the mirror image, which the front and back cameras cannot tell apart.
 The plain fit stays there; the mirror hypotheses must bring the hand back."""
-import cv2
 import numpy as np
+from test_sizing import _disc_silhouettes
 
 from markerless_mocap.core import body as bd
-from markerless_mocap.core import rims as rm
 from markerless_mocap.core import skeleton as sk
 from markerless_mocap.core.camera import Camera
 from markerless_mocap.core.cost import CameraObs
@@ -19,22 +18,14 @@ from markerless_mocap.core.tracker import Tracker, TrackerConfig
 
 
 def _obs(skel, body, pose):
-    kin = sk.forward_kinematics(skel, pose)
-    R, o = body.world_frames(kin)
-    S = rm.cone_surface_points(R, o, body.a, body.b, body.k, body.h, n_theta=72, n_z=40).reshape(-1, 3)
-    out = []
+    """Silhouette observations of the true cones from the front, both sides and the back."""
+    cams = []
     for i, az in enumerate((0.0, 90.0, 180.0, 270.0)):
         a = np.radians(az + 5)
-        cam = Camera.look_at(f"c{i}", (3.5 * np.sin(a), 3.5 * np.cos(a), 1.4), (0, 0, 1.0), (320, 240), fx=300.0)
-        W, H = cam.size
-        uv = np.rint(cam.project(S)).astype(int)
-        ok = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
-        sil = np.zeros((H, W), np.uint8)
-        sil[uv[ok, 1], uv[ok, 0]] = 1
-        sil = cv2.morphologyEx(sil, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
-        out.append(CameraObs(cam, chamfer_map(None, sil), np.zeros((0, 2)), sil,
-                             silhouette_contour(sil), outside_distance(sil)))
-    return out
+        cams.append(Camera.look_at(f"c{i}", (3.5 * np.sin(a), 3.5 * np.cos(a), 1.4), (0, 0, 1.0), (320, 240),
+                                   fx=300.0))
+    return [CameraObs(o.cam, chamfer_map(None, o.sil), np.zeros((0, 2)), o.sil, silhouette_contour(o.sil),
+                      outside_distance(o.sil)) for o in _disc_silhouettes(skel, body, pose, cams)]
 
 
 def _poses(skel):
