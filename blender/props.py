@@ -104,7 +104,7 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
     use_oriented_edges: BoolProperty(
         name="Oriented Edges",
         description="Refine every frame on edges filtered along the model's contours "
-                    "(more accurate on hard takes, about 0.2 s per frame slower)",
+                    "(more accurate on hard takes, about 0.3 s per frame slower)",
         default=False,
     )
     use_particle_filters: BoolProperty(
@@ -116,7 +116,7 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
         name="Mirror Hypotheses",
         description="After each frame's fit, also try each arm swung the other way and each elbow "
                     "bent the other way, and keep what explains the images better "
-                    "(about 0.3 s per frame slower)",
+                    "(about 0.4 s per frame slower)",
         default=True,
     )
     use_reinit: BoolProperty(

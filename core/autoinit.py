@@ -13,10 +13,11 @@ silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.m
    ``keep`` are fitted through the whole hierarchy and the best score wins.  Score =
    fraction of the silhouette outline explained by the model (coverage) + fraction of
    visible model samples near an image contour.
-3. **Sizing**: leg length from floor contact (:func:`legs_to_floor`: the soles of a
-   standing actor touch the floor), optionally segment lengths by a chamfer fit of the
-   length parameters jointly with the pose (:func:`refine_lengths`, off), then the cones (core.sizing.size_body: silhouette
-   widths then colour variance, alternated with pose fits), then a final full refit.
+3. **Sizing**: optionally segment lengths by a chamfer fit of the length parameters
+   jointly with the pose (:func:`refine_lengths`, off), the cones (core.sizing.size_body:
+   silhouette widths then colour variance, alternated with pose fits), leg length from
+   floor contact (:func:`legs_to_floor`: the soles of a standing actor touch the
+   floor), then a final full refit.
 4. **Report**: score margin best vs second-best orientation, residual, coverage,
    hull height.  Refuses (MocapInputError) when fewer than 2 cameras have a
    silhouette, the hull is empty, or the best fit is poor.

@@ -194,6 +194,18 @@ class TrackerConfig:
     reinit_after: int = 3
 
 
+def config_from_switches(collisions=True, oriented_edges=False, particle_filters=False, sizing=True,
+                         mirror_hypotheses=True, reinit=True, **kw):
+    """TrackerConfig from the user-facing on / off switches (the Track panel's and the
+    command line's): ``mirror_hypotheses`` and ``reinit`` switch the default
+    ``limb_flips`` / ``reinit_after`` on or off; ``kw`` go to TrackerConfig as they are."""
+    d = TrackerConfig()
+    return TrackerConfig(collisions=collisions, oriented_edges=oriented_edges,
+                         particle_filters=particle_filters, size_from_silhouettes=sizing,
+                         limb_flips=d.limb_flips if mirror_hypotheses else (),
+                         reinit_after=d.reinit_after if reinit else 0, **kw)
+
+
 def _loss_score(r):
     """Lower is better: unexplained silhouette outline (x 20) + median residual (px)."""
     return (1 - r.coverage) * 20 + r.residual_px + (0 if np.isfinite(r.residual_px) else 1e9)
@@ -425,9 +437,9 @@ class Tracker:
     def reinitialise(self, obs, res):
         """A run of ``reinit_after`` lost frames: re-initialise with the automatic start's
         machinery (core.autoinit.reinitialise) and keep the result when it is not flagged
-        lost and explains the images better (the recovery's score).  ``res.reinitialised`` tells; the run of lost
-        frames restarts either way, so a take that cannot be re-found is retried every
-        ``reinit_after`` frames, not every frame."""
+        lost and explains the images better (the recovery's score).  ``res.reinitialised``
+        tells; the run of lost frames restarts either way, so a take that cannot be
+        re-found is retried every ``reinit_after`` frames, not every frame."""
         from .autoinit import reinitialise
         history = list(self.history)
         start = self.last_good if self.last_good is not None else history[-1]

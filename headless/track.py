@@ -18,7 +18,7 @@ import time
 from ..core.calib_io import load_calibration
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import load_init_joints, track_frames, write_take_outputs
-from ..core.tracker import TrackerConfig
+from ..core.tracker import config_from_switches
 from ..core.video import open_footage, parse_frame_range
 
 HELP = "track a take (calibration + videos) and write .blend, BVH, TRC and a report"
@@ -40,7 +40,7 @@ def add_arguments(p):
     p.add_argument("--units", choices=("auto", "m", "mm"), default="auto")
     p.add_argument("--no-blend", action="store_true", help="skip writing take.blend")
     p.add_argument("--oriented-edges", action="store_true",
-                   help="refine every frame on model-based oriented edges (more accurate, about 0.2 s/frame slower)")
+                   help="refine every frame on model-based oriented edges (more accurate, about 0.3 s/frame slower)")
     p.add_argument("--no-collisions", action="store_true", help="no repulsion between cones in the fit")
     p.add_argument("--no-sizing", action="store_true", help="keep the generic cone girths (no silhouette sizing)")
     p.add_argument("--particle-filters", action="store_true",
@@ -78,12 +78,12 @@ def _footage_arg(values, cameras, what):
 
 
 def _config(args):
-    return TrackerConfig(oriented_edges=getattr(args, "oriented_edges", False),
-                         collisions=not getattr(args, "no_collisions", False),
-                         size_from_silhouettes=not getattr(args, "no_sizing", False),
-                         particle_filters=getattr(args, "particle_filters", False),
-                         limb_flips=() if getattr(args, "no_mirror_hypotheses", False) else TrackerConfig.limb_flips,
-                         reinit_after=0 if getattr(args, "no_reinit", False) else TrackerConfig.reinit_after)
+    return config_from_switches(oriented_edges=getattr(args, "oriented_edges", False),
+                                collisions=not getattr(args, "no_collisions", False),
+                                sizing=not getattr(args, "no_sizing", False),
+                                particle_filters=getattr(args, "particle_filters", False),
+                                mirror_hypotheses=not getattr(args, "no_mirror_hypotheses", False),
+                                reinit=not getattr(args, "no_reinit", False))
 
 
 def run(args):

@@ -25,8 +25,7 @@ from ..blender import armature
 from ..blender import body_io
 from ..core.autoinit import auto_initialise
 from ..core.errors import MocapInputError
-from ..core.pipeline import observe
-from .track import _backgrounds, active_job, footage_ready, read_inputs, tracker_config
+from .track import active_job, footage_ready, frame_observations, read_inputs, tracker_config
 
 
 def auto_start(scene, frame=None, replace=False):
@@ -39,14 +38,7 @@ def auto_start(scene, frame=None, replace=False):
         raise MocapInputError(f"automatic start: frame {frame} has no footage in every camera")
     model = int(scene.mocap.model_variant)
     config = tracker_config(scene.mocap)
-    sources, plates = inputs.open()
-    try:
-        bgs = _backgrounds(inputs, sources, plates)
-        images = inputs.read_images(sources, frame)
-        obs = observe(images, inputs.cameras, bgs)
-    finally:
-        for s in sources + [p for p in plates if p is not None]:
-            s.close()
+    images, obs = frame_observations(inputs, frame)
     try:
         skel, body, pose, report = auto_initialise(inputs.cameras, obs, model=model, images=images,
                                                    config=config)

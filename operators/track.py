@@ -41,7 +41,7 @@ from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
 from ..core.joints import TRC_JOINTS
 from ..core.pipeline import TakeResult, background_models, observe
-from ..core.tracker import Tracker, TrackerConfig
+from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource
 from .import_rig import rig_objects
 
@@ -152,17 +152,24 @@ def _backgrounds(inputs, sources, plates):
                              sources, range(0, n))
 
 
-def fit_frame(inputs, scene_frame, skel, body, pose0, config=None):
-    """Hierarchical image fit (``Tracker.initialise``) of ``pose0`` on one scene frame.
-    Returns the tracker's FrameResult.  Pure numpy / OpenCV (no bpy)."""
+def frame_observations(inputs, scene_frame):
+    """``(images, CameraObs list)`` of one scene frame (backgrounds from the plates, else
+    learnt from the footage); the footage is closed again.  Pure numpy / OpenCV (no bpy)."""
     sources, plates = inputs.open()
     try:
         bgs = _backgrounds(inputs, sources, plates)
-        obs = observe(inputs.read_images(sources, scene_frame), inputs.cameras, bgs)
-        return Tracker(skel, body, config or TrackerConfig()).initialise(obs, pose0)
+        images = inputs.read_images(sources, scene_frame)
+        return images, observe(images, inputs.cameras, bgs)
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()
+
+
+def fit_frame(inputs, scene_frame, skel, body, pose0, config=None):
+    """Hierarchical image fit (``Tracker.initialise``) of ``pose0`` on one scene frame.
+    Returns the tracker's FrameResult.  Pure numpy / OpenCV (no bpy)."""
+    _, obs = frame_observations(inputs, scene_frame)
+    return Tracker(skel, body, config or TrackerConfig()).initialise(obs, pose0)
 
 
 def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None):
@@ -343,12 +350,10 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
 
 def tracker_config(settings):
     """TrackerConfig from the scene's switches (``scene.mocap``) and footage frame rate."""
-    return TrackerConfig(collisions=settings.use_collisions, oriented_edges=settings.use_oriented_edges,
-                         particle_filters=settings.use_particle_filters,
-                         size_from_silhouettes=settings.use_sizing,
-                         limb_flips=TrackerConfig.limb_flips if settings.use_limb_flips else (),
-                         reinit_after=TrackerConfig.reinit_after if settings.use_reinit else 0,
-                         fps=settings.footage_fps or TrackerConfig.fps)
+    return config_from_switches(collisions=settings.use_collisions, oriented_edges=settings.use_oriented_edges,
+                                particle_filters=settings.use_particle_filters, sizing=settings.use_sizing,
+                                mirror_hypotheses=settings.use_limb_flips, reinit=settings.use_reinit,
+                                fps=settings.footage_fps or TrackerConfig.fps)
 
 
 def finish_job(scene, job):
