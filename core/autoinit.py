@@ -72,14 +72,29 @@ def _carve(cameras, sils, pts, min_views=2, misses=1):
     return (views >= min_views) & (inside >= views - allowed)
 
 
+def hull_floor(z, voxel, share=0.1, feet=0.25):
+    """Height (m) of the bottom face of the lowest voxel layer that holds at least ``share``
+    of the largest layer within ``feet`` metres of the bottom (the feet's cross-section).
+
+    z : (P,) voxel-centre heights on a grid of step ``voxel``.  A few stray voxels under
+    the feet -- a contact shadow carved consistently in three views -- are not the floor;
+    taking the lowest voxel put it 7 cm low on a studio take."""
+    z = np.asarray(z, float)
+    levels, counts = np.unique(np.round((z - z.min()) / voxel).astype(int), return_counts=True)
+    low = levels <= levels[0] + int(round(feet / voxel))
+    first = levels[np.nonzero(counts >= share * counts[low].max())[0][0]]
+    return float(z.min() + first * voxel - voxel / 2)
+
+
 def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=None):
     """Coarse visual hull of the actor.
 
     cameras : list of Camera; sils : list of (H, W) bool silhouettes (None = no view).
     z_range : (zmin, zmax) metres; default (-0.3, highest camera + 0.5).
     floor_z : the floor's height if known.  Default (open choice): z = 0 when the hull's
-        lowest voxel lies within [-0.05, 0.25] m (calibration boards put the world origin
-        on the floor; the shoes are often missing from silhouettes), else that voxel.
+        lowest voxel layer holding a tenth of the feet's cross-section lies within
+        [-0.05, 0.25] m (calibration boards put the world origin on the floor; the shoes
+        are often missing from silhouettes), else that layer.
     Returns dict with ``points`` (P, 3) fine voxel centres, ``voxel`` (m), ``floor``,
     ``top``, ``height`` (m), ``centroid`` (3,), ``root_xy`` (2,), ``axes`` (2, 2)
     horizontal principal directions (major first).  Raises MocapInputError when fewer
@@ -123,7 +138,7 @@ def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=Non
     sizes = ndimage.sum(k, lab, index=np.arange(1, n + 1))
     big = lab == (1 + int(np.argmax(sizes)))
     P = g[big]
-    floor, top = float(P[:, 2].min() - fine / 2), float(P[:, 2].max() + fine / 2)
+    floor, top = hull_floor(P[:, 2], fine), float(P[:, 2].max() + fine / 2)
     if floor_z is not None:
         floor = float(floor_z)
     elif -0.05 <= floor <= 0.25:

@@ -148,3 +148,15 @@ def test_joint_limit_excess():
     k = sk.DOF["l_shin.x"] - sk.N_ROOT
     p.angles[k] = np.radians(45.0)            # the knee bound is (-150, 5) degrees
     assert ai.joint_limit_excess(p) == pytest.approx(np.radians(40.0))
+
+
+def test_hull_floor_ignores_stray_voxels_under_the_feet():
+    rng = np.random.default_rng(2)
+    v = 0.03
+    feet = np.repeat(np.arange(0.015, 0.3, v), 100)               # 100 voxels per layer
+    body = rng.uniform(0.3, 1.7, 3000)
+    stray = np.full(3, -0.045)                                    # 3 voxels, 6 cm below
+    assert ai.hull_floor(np.r_[feet, body], v) == pytest.approx(0.0)
+    assert ai.hull_floor(np.r_[stray, feet, body], v) == pytest.approx(0.0)
+    thin = np.full(30, -0.045)                                    # a real layer (30%) counts
+    assert ai.hull_floor(np.r_[thin, feet, body], v) == pytest.approx(-0.06)
