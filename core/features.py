@@ -322,13 +322,36 @@ class BackgroundModel:
 
 
 # --------------------------------------------------------------------------- silhouette
-def _remove_small(mask, min_area, fill_holes=True):
-    """Keep 8-connected components of ``mask`` >= min_area px; fill holes < min_area."""
+def _remove_small(mask, min_area, fill_holes=True, attach=0, min_attached=8, prob=None,
+                  min_prob=0.9, feet=0.15):
+    """Keep 8-connected components of ``mask`` >= min_area px; fill holes < min_area.
+
+    attach : also keep smaller components (>= ``min_attached`` px) that come within
+        ``attach`` px of a kept one -- a hand cut off the forearm by a low-contrast wrist
+        -- instead of dropping them as noise.  Not in the lowest ``feet`` of the kept
+        parts' height (there, such pieces are contact shadows by the feet), and with
+        ``prob`` (float (H, W) foreground probability) only pieces averaging >= ``min_prob``.
+    """
     m = mask.astype(np.uint8)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    n, lab, stats, cen = cv2.connectedComponentsWithStats(m, connectivity=8)
     if n > 1:
-        keep = stats[:, cv2.CC_STAT_AREA] >= min_area
+        area = stats[:, cv2.CC_STAT_AREA]
+        keep = area >= min_area
         keep[0] = False
+        if attach > 0 and keep.any() and not keep[1:].all():
+            d = 2 * int(attach) + 1
+            near = cv2.dilate(keep[lab].astype(np.uint8),
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))) > 0
+            touching = np.unique(lab[near & (lab > 0)])
+            touching = touching[(area[touching] >= min_attached) & ~keep[touching]]
+            top = stats[keep, cv2.CC_STAT_TOP].min()
+            bottom = (stats[keep, cv2.CC_STAT_TOP] + stats[keep, cv2.CC_STAT_HEIGHT]).max()
+            touching = touching[cen[touching, 1] < bottom - feet * (bottom - top)]
+            if prob is not None and len(touching):
+                mean_p = np.bincount(lab.ravel(), weights=np.asarray(prob, float).ravel(),
+                                     minlength=n) / np.maximum(area, 1)
+                touching = touching[mean_p[touching] >= min_prob]
+            keep[touching] = True
         out = keep[lab]
     else:
         out = np.zeros(mask.shape, bool)
@@ -351,12 +374,15 @@ _K3 = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 
 
 def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
-               half_res_above=60000, iterations=1, prob=None):
+               half_res_above=60000, iterations=1, prob=None, attach=None):
     """Actor silhouette: bool (H, W).
 
     img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (or None if ``prob`` is
     given: a precomputed float (H, W) foreground probability).  See the module
-    docstring for the method; ``refine=False`` skips grabCut.
+    docstring for the method; ``refine=False`` skips grabCut.  attach : pieces smaller
+    than ``min_area`` are kept when they come within this many pixels of the actor
+    (default 1.5% of the image's larger side; see ``_remove_small``): a forearm or a hand
+    cut off by a low-contrast wrist or a shadowed gap is part of the actor, not noise.
     """
     img = _as_bgr(img)
     if prob is None:
@@ -371,11 +397,13 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     H, W = p.shape
     if min_area is None:
         min_area = max(20, int(0.0005 * H * W))
+    if attach is None:
+        attach = max(3, int(round(0.015 * max(H, W))))
     fg = p > threshold
     fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
-    fg = _remove_small(fg, min_area, fill_holes=False)
+    fg = _remove_small(fg, min_area, fill_holes=False, attach=attach, prob=p)
     if not fg.any() or not refine:
-        return _remove_small(fg, min_area) if fg.any() else fg
+        return _remove_small(fg, min_area, attach=attach, prob=p) if fg.any() else fg
     ys, xs = np.nonzero(fg)
     x0, x1 = max(0, xs.min() - margin), min(W, xs.max() + 1 + margin)
     y0, y1 = max(0, ys.min() - margin), min(H, ys.max() + 1 + margin)
@@ -416,7 +444,8 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     res = np.pad(res, 1)
     res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
     out = np.zeros((H, W), bool)
-    out[y0:y1, x0:x1] = _remove_small(res, min_area)[1:-1, 1:-1]
+    out[y0:y1, x0:x1] = _remove_small(res, min_area, attach=attach,
+                                      prob=np.pad(pc, 1))[1:-1, 1:-1]
     return out
 
 

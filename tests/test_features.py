@@ -117,6 +117,43 @@ def test_silhouette_empty_plate_and_speck(scene):
     assert not F.silhouette(speck, bg).any()
 
 
+def test_silhouette_keeps_a_small_part_cut_off_near_the_actor(scene):
+    """A hand separated from the forearm by a low-contrast wrist is a piece smaller than
+    the speck threshold; next to the actor it is kept, the same piece far away is not."""
+    plates, img, ell, _, bg = scene
+    H, W = ell.shape
+    xs = np.nonzero(ell[int(H * 0.45)])[0]
+    x0 = xs.max() + 4                               # 3 px of background between
+    y0 = int(H * 0.45) - 2
+    near = np.zeros_like(ell)
+    near[y0:y0 + 5, x0:x0 + 5] = True               # 25 px < min_area (38 px here)
+    far = np.zeros_like(ell)
+    far[10:15, 10:15] = True
+    im = img.copy()
+    im[near | far] = (40, 90, 210)
+    for refine in (True, False):
+        sil = F.silhouette(im, bg, refine=refine)
+        assert sil[near].mean() > 0.8, refine
+        assert not sil[far].any(), refine
+        assert not F.silhouette(im, bg, refine=refine, attach=0)[near].any(), refine
+
+
+def test_remove_small_attach():
+    m = np.zeros((60, 80), bool)
+    m[10:50, 10:30] = True                          # the actor
+    m[20:24, 33:37] = True                          # 16 px, 3 px away: kept
+    m[20:24, 60:64] = True                          # 16 px, 30 px away: dropped
+    m[40, 34] = True                                # a 1-px speck, near: dropped
+    m[46:50, 33:37] = True                          # by the feet (a contact shadow): dropped
+    out = F._remove_small(m, 100, fill_holes=False, attach=4)
+    assert out[10:50, 10:30].all() and out[20:24, 33:37].all()
+    assert not out[20:24, 60:64].any() and not out[40, 34] and not out[46:50, 33:37].any()
+    assert not F._remove_small(m, 100, fill_holes=False)[20:24, 33:37].any()
+    prob = np.where(m, 1.0, 0.0)
+    prob[20:24, 33:37] = 0.6                        # not confidently foreground: dropped
+    assert not F._remove_small(m, 100, fill_holes=False, attach=4, prob=prob)[20:24, 33:37].any()
+
+
 def test_background_mixture_two_modes():
     """A pixel block flickering between two colours on the plate is background in
     both states with K=2 while the colour half-way between is foreground; K=1
