@@ -187,6 +187,11 @@ class TrackerConfig:
     limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     flip_min_deg: float = 2.0
     flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
+    #: a DOF whose mirror lies outside its soft bounds (an elbow bends one way only) is
+    #: tried nearly straight instead, at a quarter of its angle, when it is bent by more
+    #: than this (degrees; 0: never): a forearm lost from the silhouettes folds into the
+    #: trunk, where they cannot tell (short-sleeved actor from its joints: 32 -> 25 mm)
+    relax_min_deg: float = 30.0
     #: frames in a row still lost after the hierarchical recovery before the tracker
     #: re-initialises (core.autoinit.reinitialise: root re-found from the visual hull, yaw
     #: searched around the last good heading, from the last good angles and the generic
@@ -390,19 +395,27 @@ class Tracker:
 
     def try_flips(self, obs, res, pred):
         """Mirror hypotheses (``TrackerConfig.limb_flips``): for each listed DOF in turn,
-        negate it in the current best pose, refit every DOF from there, and keep the
-        result when its score (coverage + near fraction) beats the current one.
-        ``res.flipped`` lists the DOFs whose mirror was kept."""
+        negate it in the current best pose (or, when the mirror lies outside the soft
+        bounds and the DOF is bent past ``relax_min_deg``, set it to a quarter of its
+        angle), refit every DOF from there, and keep the result when its score (coverage +
+        near fraction) beats the current one.  ``res.flipped`` lists the DOFs whose
+        hypothesis was kept."""
         lo, hi = soft_bounds()
         best, s0 = res, res.coverage + res.near_fraction
         flipped = []
         for name in self.cfg.limb_flips:
             k = sk.DOF[name] - sk.N_ROOT
             a = best.pose.angles[k]
-            if abs(a) < np.radians(self.cfg.flip_min_deg) or not lo[k] <= -a <= hi[k]:
+            if abs(a) < np.radians(self.cfg.flip_min_deg):
+                continue
+            if lo[k] <= -a <= hi[k]:
+                b = -a
+            elif self.cfg.relax_min_deg and abs(a) > np.radians(self.cfg.relax_min_deg):
+                b = 0.25 * a     # no mirror within the bounds (an elbow folded far): nearly straight
+            else:
                 continue
             start = best.pose.copy()
-            start.angles[k] = -a
+            start.angles[k] = b
             pose, info = self.fit(obs, start, iters=self.cfg.flip_iter, prior_pose=pred,
                                   points=self.coupling)
             alt = self._result(obs, pose, best.iterations + info["iterations"])

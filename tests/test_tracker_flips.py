@@ -102,3 +102,32 @@ def test_legs_to_floor_shortens_legs_that_reach_through_the_floor():
     assert abs(ank(t.skel, pose).mean() - true.lengths["ankle_height"]) < 0.01
     leg = t.skel.lengths["thigh"] + t.skel.lengths["shin"]
     assert abs(leg - (true.lengths["thigh"] + true.lengths["shin"])) < 0.04
+
+
+
+def test_a_far_folded_elbow_is_tried_nearly_straight():
+    """The elbow bends one way only, so a folded elbow has no mirror within its soft
+    bounds; bent more than ``relax_min_deg`` it is tried at a quarter of its angle (on
+    the short-sleeved studio actor a forearm lost from the silhouettes folded into the
+    trunk).  The hypothesis is refitted and kept only when it scores better."""
+    skel = sk.Skeleton.generic()
+    body = bd.make_body(skel, 17)
+    truth, _ = _poses(skel)
+    k = sk.DOF["r_forearm.x"] - sk.N_ROOT
+    obs = _obs(skel, body, truth)
+    for relax, folded, expect in ((30.0, 100.0, [25.0]), (0.0, 100.0, []), (30.0, 20.0, []), (30.0, 3.0, [-3.0])):
+        t = Tracker(skel, body, TrackerConfig(collisions=False, limb_flips=("r_forearm.x",),
+                                              relax_min_deg=relax))
+        pose = truth.copy()
+        pose.angles[k] = np.radians(folded)
+        tried = []
+        fit = t.fit
+
+        def spy(obs_, start, **kw):
+            tried.append(round(float(np.degrees(start.angles[k])), 6))
+            return fit(obs_, start, **kw)
+        t.fit = spy
+        res = t._result(obs, pose, 0)
+        out = t.try_flips(obs, res, pose)
+        assert tried == expect, (relax, folded, tried)
+        assert out.coverage + out.near_fraction >= res.coverage + res.near_fraction
