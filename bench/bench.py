@@ -114,12 +114,12 @@ def main(argv=None):
                   f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
     if a.others:
         # other actors and another (generated) 4-camera rig, also from the frame-0 joints
-        for motion, height, girth in AUTO_TAKES:
+        for motion, height, girth, arm, leg, seed in AUTO_TAKES:
             if motion not in a.motions.split(","):
                 continue
-            take = ensure_auto_take(a.cache, motion, height, girth, res, a.frames)
+            take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames)
             s = run_one(take, (0, 1, 2, 3))
-            s["motion"] = f"{motion} ({height:.2f} m, girth {girth}, other rig)"
+            s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, other rig)"
             rows.append(s)
             print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked {100 * s['tracked_fraction']:5.1f}%, "
                   f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
@@ -169,17 +169,34 @@ def ablation(a):
 
 
 #: (motion, height m, girth): actors at least 15% off the generic 1.75 m average build
-AUTO_TAKES = (("arms", 1.50, 1.2), ("walk", 2.0, 0.85), ("kick", 1.55, 1.2))
+#: (motion, stature at leg scale 1 (m), girth, arm scale, leg scale, seed): actors off the
+#: generic model; the last one has the generic table's height and girth but long arms and
+#: short legs (its stature is 1.61 m)
+AUTO_TAKES = (("arms", 1.50, 1.2, 1.0, 1.0, 3), ("walk", 2.0, 0.85, 1.0, 1.0, 3), ("kick", 1.55, 1.2, 1.0, 1.0, 3),
+              ("walk", 1.70, 1.0, 1.15, 0.88, 5))
 #: segment -> the two TRC joints whose distance is its length
 SEGMENT_JOINTS = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper arm": ("shoulder", "elbow"),
                   "forearm": ("elbow", "wrist")}
 
 
-def ensure_auto_take(cache, motion, height, girth, resolution, frames, n_cameras=4):
+def _actor(height, girth, arm, leg):
+    out = f"{height:.2f} m, girth {girth}"
+    return out + (f", arms x{arm}, legs x{leg}" if (arm, leg) != (1.0, 1.0) else "")
+
+
+def ensure_auto_take(cache, motion, height, girth, arm_scale, leg_scale, seed, resolution, frames, n_cameras=4):
     tag = f"{motion}_h{int(round(height * 100))}_g{int(round(girth * 100))}"
+    if (arm_scale, leg_scale) != (1.0, 1.0):
+        tag += f"_a{int(round(arm_scale * 100))}_l{int(round(leg_scale * 100))}"
     d = os.path.join(cache, f"{tag}_{n_cameras}cam_{resolution[0]}x{resolution[1]}_{frames}f")
     if os.path.isfile(os.path.join(d, "take.json")):
         return d
+    from markerless_mocap.studio.actor import ActorParams
+    from markerless_mocap.studio.take import make_take
+    print(f"rendering {d} ...", flush=True)
+    make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=seed,
+              actor=ActorParams(height=height, girth=girth, arm_scale=arm_scale, leg_scale=leg_scale, seed=seed))
+    return d
     from markerless_mocap.studio.actor import ActorParams
     from markerless_mocap.studio.take import make_take
     print(f"rendering {d} ...", flush=True)
@@ -209,10 +226,10 @@ def auto(a):
     from markerless_mocap.core.autoinit import auto_track_frames
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
     rows = []
-    for motion, height, girth in AUTO_TAKES:
+    for motion, height, girth, arm, leg, seed in AUTO_TAKES:
         if a.motions and motion not in a.motions.split(","):
             continue
-        take = ensure_auto_take(a.cache, motion, height, girth, res, a.frames)
+        take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames)
         cams, src, plates, gt = open_take(take)
         rng = range(min(a.frames, src[0].frame_count))
         rep = {}
@@ -234,7 +251,7 @@ def auto(a):
                  confident=rep.get("auto_init", {}).get("confident"))
         rows.append(s)
         errs = ", ".join(f"{k} {v:+.1f}" for k, v in s["length_error_cm"].items())
-        print(f"{motion:5s} auto, actor {height:.2f} m girth {girth}: MPJPE {s['mpjpe_mm']:.1f} mm, wrists/ankles "
+        print(f"{motion:5s} auto, actor {_actor(height, girth, arm, leg)}: MPJPE {s['mpjpe_mm']:.1f} mm, wrists/ankles "
               f"{s['wrist_ankle_mm']:.1f} mm, lost {len(state.lost)}, lengths (cm) {errs}; limb/trunk cone "
               f"girth {s['girth_ratio_median']:.2f} x generic (actor {girth}), confident {s['confident']}",
               flush=True)
