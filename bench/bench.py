@@ -142,6 +142,7 @@ ABLATION = (
     ("collisions off", {"collisions": False}),
     ("lost-frame recovery and re-initialisation off", {"recover": False, "reinit_after": 0}),
     ("mirror hypotheses off", {"limb_flips": ()}),
+    ("folded-elbow hypothesis off", {"relax_min_deg": 0.0}),
     ("+ oriented-edge refinement", {"oriented_edges": True}),
     ("+ hand/foot/head particle filters", {"particle_filters": True}),
     ("all on (+ oriented edges + particle filters)", {"oriented_edges": True, "particle_filters": True}),
@@ -168,7 +169,6 @@ def ablation(a):
     return 0
 
 
-#: (motion, height m, girth): actors at least 15% off the generic 1.75 m average build
 #: (motion, stature at leg scale 1 (m), girth, arm scale, leg scale, seed): actors off the
 #: generic model; the last one has the generic table's height and girth but long arms and
 #: short legs (its stature is 1.61 m)
