@@ -245,7 +245,7 @@ def auto(a):
         ratio = state.body.a / gen.a
         limbs = [i for i, n in enumerate(state.body.names) if n.split("_", 1)[-1] in
                  ("upper_arm", "forearm", "thigh", "shin")] + [state.body.index(n) for n in ("abdomen", "thorax")]
-        s.update(motion=motion, height=height, girth=girth, wall_seconds=wall,
+        s.update(motion=motion, height=height, girth=girth, arm_scale=arm, leg_scale=leg, wall_seconds=wall,
                  length_error_cm={k: 100 * (Le[k] - Lt[k]) for k in Lt},
                  girth_ratio_median=float(np.median(ratio[limbs])),
                  confident=rep.get("auto_init", {}).get("confident"))

@@ -81,7 +81,7 @@ def hull_floor(z, voxel, share=0.1, feet=0.25):
     taking the lowest voxel put it 7 cm low on a studio take."""
     z = np.asarray(z, float)
     levels, counts = np.unique(np.round((z - z.min()) / voxel).astype(int), return_counts=True)
-    low = levels <= levels[0] + int(round(feet / voxel))
+    low = levels <= int(round(feet / voxel))          # levels count up from 0 at the bottom
     first = levels[np.nonzero(counts >= share * counts[low].max())[0][0]]
     return float(z.min() + first * voxel - voxel / 2)
 
