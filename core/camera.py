@@ -166,6 +166,18 @@ class Camera:
         X = np.asarray(X, dtype=np.float64)
         return X @ self.R.T + self.t
 
+    def image_down(self, min_tilt=0.3):
+        """Unit image direction ``(2,)`` (u, v) of the world's down (-Z, the calibration
+        convention) at the principal point, or None when the camera looks within
+        ``min_tilt`` (sine of the angle) of straight up or down, where the image has no
+        down.  ``(0, 1)`` for an upright camera; ``(1, 0)`` or ``(-1, 0)`` for one rolled
+        90 degrees (portrait-mounted)."""
+        d = -self.R[:, 2]                   # world -Z in camera coordinates
+        if np.hypot(d[0], d[1]) < min_tilt:
+            return None
+        v = np.array([self.fx * d[0], self.fy * d[1]])
+        return v / np.linalg.norm(v)
+
     def in_front(self, X, min_depth=1e-9):
         """Bool ``(N,)``: camera depth Z of each world point ``(N, 3)`` > ``min_depth``."""
         return self.to_camera(X)[..., 2] > min_depth

@@ -323,7 +323,7 @@ class BackgroundModel:
 
 # --------------------------------------------------------------------------- silhouette
 def _remove_small(mask, min_area, fill_holes=True, attach=0, min_attached=8, prob=None,
-                  min_prob=0.9, feet=0.15):
+                  min_prob=0.9, feet=0.15, down=(0.0, 1.0)):
     """Keep 8-connected components of ``mask`` >= min_area px; fill holes < min_area.
 
     attach : also keep smaller components (>= ``min_attached`` px) that come within
@@ -331,6 +331,9 @@ def _remove_small(mask, min_area, fill_holes=True, attach=0, min_attached=8, pro
         -- instead of dropping them as noise.  Not in the lowest ``feet`` of the kept
         parts' height (there, such pieces are contact shadows by the feet), and with
         ``prob`` (float (H, W) foreground probability) only pieces averaging >= ``min_prob``.
+    down : the actor's down in the image, (2,) unit (u, v) (``Camera.image_down``; the
+        default is an upright camera's), or None (a camera looking straight down: no
+        feet rule).
     """
     m = mask.astype(np.uint8)
     n, lab, stats, cen = cv2.connectedComponentsWithStats(m, connectivity=8)
@@ -344,9 +347,14 @@ def _remove_small(mask, min_area, fill_holes=True, attach=0, min_attached=8, pro
                               cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))) > 0
             touching = np.unique(lab[near & (lab > 0)])
             touching = touching[(area[touching] >= min_attached) & ~keep[touching]]
-            top = stats[keep, cv2.CC_STAT_TOP].min()
-            bottom = (stats[keep, cv2.CC_STAT_TOP] + stats[keep, cv2.CC_STAT_HEIGHT]).max()
-            touching = touching[cen[touching, 1] < bottom - feet * (bottom - top)]
+            if down is not None:
+                dn = np.asarray(down, float)
+                x, y = stats[keep, cv2.CC_STAT_LEFT], stats[keep, cv2.CC_STAT_TOP]
+                w, h = stats[keep, cv2.CC_STAT_WIDTH], stats[keep, cv2.CC_STAT_HEIGHT]
+                corners = np.concatenate([x * dn[0] + y * dn[1], (x + w) * dn[0] + y * dn[1],
+                                          x * dn[0] + (y + h) * dn[1], (x + w) * dn[0] + (y + h) * dn[1]])
+                top, bottom = corners.min(), corners.max()
+                touching = touching[cen[touching] @ dn < bottom - feet * (bottom - top)]
             if prob is not None and len(touching):
                 mean_p = np.bincount(lab.ravel(), weights=np.asarray(prob, float).ravel(),
                                      minlength=n) / np.maximum(area, 1)
@@ -374,7 +382,7 @@ _K3 = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 
 
 def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
-               half_res_above=60000, iterations=1, prob=None, attach=None):
+               half_res_above=60000, iterations=1, prob=None, attach=None, down=(0.0, 1.0)):
     """Actor silhouette: bool (H, W).
 
     img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (or None if ``prob`` is
@@ -382,7 +390,9 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     docstring for the method; ``refine=False`` skips grabCut.  attach : pieces smaller
     than ``min_area`` are kept when they come within this many pixels of the actor
     (default 1.5% of the image's larger side; see ``_remove_small``): a forearm or a hand
-    cut off by a low-contrast wrist or a shadowed gap is part of the actor, not noise.
+    cut off by a low-contrast wrist or a shadowed gap is part of the actor, not noise,
+    unless it lies by the feet (``down``: the actor's down in the image, see
+    ``_remove_small``).
     """
     img = _as_bgr(img)
     if prob is None:
@@ -401,9 +411,9 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
         attach = max(3, int(round(0.015 * max(H, W))))
     fg = p > threshold
     fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
-    fg = _remove_small(fg, min_area, fill_holes=False, attach=attach, prob=p)
+    fg = _remove_small(fg, min_area, fill_holes=False, attach=attach, prob=p, down=down)
     if not fg.any() or not refine:
-        return _remove_small(fg, min_area, attach=attach, prob=p) if fg.any() else fg
+        return _remove_small(fg, min_area, attach=attach, prob=p, down=down) if fg.any() else fg
     ys, xs = np.nonzero(fg)
     x0, x1 = max(0, xs.min() - margin), min(W, xs.max() + 1 + margin)
     y0, y1 = max(0, ys.min() - margin), min(H, ys.max() + 1 + margin)
@@ -445,7 +455,7 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
     out = np.zeros((H, W), bool)
     out[y0:y1, x0:x1] = _remove_small(res, min_area, attach=attach,
-                                      prob=np.pad(pc, 1))[1:-1, 1:-1]
+                                      prob=np.pad(pc, 1), down=down)[1:-1, 1:-1]
     return out
 
 
@@ -674,12 +684,13 @@ class FrameFeatures:
 
 
 def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
-                     max_dist=50.0, refine=True, sil=None):
+                     max_dist=50.0, refine=True, sil=None, down=(0.0, 1.0)):
     """Silhouette, colour edges masked by the silhouette dilated by
     ``edge_mask_dilate`` px (0: no mask), and the chamfer map of one camera image.
 
     img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (may be None if ``sil``,
-    a bool (H, W) silhouette, is given).  Returns FrameFeatures.
+    a bool (H, W) silhouette, is given); down : the actor's down in the image
+    (``Camera.image_down``), for the silhouette's clean-up.  Returns FrameFeatures.
     """
     img = _as_bgr(img)
     prob = None
@@ -687,7 +698,7 @@ def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
         if bg is None:
             raise MocapInputError("compute_features: needs a background model or a silhouette")
         prob = bg.foreground_probability(img)
-        sil = silhouette(img, None, refine=refine, prob=prob)
+        sil = silhouette(img, None, refine=refine, prob=prob, down=down)
     sil = np.asarray(sil, bool)
     mask = None
     if edge_mask_dilate and edge_mask_dilate > 0:

@@ -168,7 +168,7 @@ def outside_distance(sil, max_dist=100.0):
 def observe(images, cameras, bgs, pool=None):
     """Features of one frame for every camera -> list of CameraObs."""
     def one(ci):
-        f = compute_features(images[ci], bgs[ci])
+        f = compute_features(images[ci], bgs[ci], down=cameras[ci].image_down())
         return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette,
                          silhouette_contour(f.silhouette), outside_distance(f.silhouette))
     if pool is None:

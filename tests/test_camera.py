@@ -100,6 +100,29 @@ def test_look_at_puts_target_on_principal_point_and_up_is_up():
         look_at_rotation((0, 0, 3), (0, 0, 0))
 
 
+def test_image_down_upright_rolled_overhead_and_against_projection():
+    up = Camera.look_at("c", (0, -4, 1.5), (0, 0, 1.0), (640, 480), fx=500.0)
+    assert np.allclose(up.image_down(), (0, 1), atol=1e-9)
+    # portrait-mounted, image up = world -x: u = v x z points up (world +z), so down is -u
+    rolled = Camera.look_at("c", (0, -4, 1.5), (0, 0, 1.0), (480, 640), fx=500.0, up=(-1.0, 0.0, 0.0))
+    assert np.allclose(rolled.image_down(), (-1, 0), atol=1e-9)
+    overhead = Camera.look_at("c", (0, 0, 4.0), (0, 0, 0.0), (640, 480), fx=500.0, up=(0.0, 1.0, 0.0))
+    assert overhead.image_down() is None
+    # any orientation: the image of a short drop below a point on the optical axis
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        R = rodrigues(rng.normal(size=3))
+        cam = Camera.from_intrinsics("c", (640, 480), 500.0, 450.0, R=R, t=rng.normal(size=3))
+        d = cam.image_down()
+        if d is None:
+            assert np.hypot(*R[:2, 2]) < 0.3
+            continue
+        X = cam.center + 3.0 * R[2]                     # on the optical axis, 3 m ahead
+        uv = cam.project(np.stack([X, X - [0, 0, 1e-4]]))
+        v = uv[1] - uv[0]
+        assert np.allclose(d, v / np.linalg.norm(v), atol=1e-5)
+
+
 def test_resized_follows_opencv_resize_pixel_centres():
     # a sub-pixel Gaussian blob; its centroid after cv2.resize is where resized() says
     w, h, u0, v0 = 40, 30, 13.3, 17.6

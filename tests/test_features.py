@@ -154,6 +154,22 @@ def test_remove_small_attach():
     assert not F._remove_small(m, 100, fill_holes=False, attach=4, prob=prob)[20:24, 33:37].any()
 
 
+def test_remove_small_attach_follows_the_image_down():
+    """The feet rule on a camera rolled 90 degrees (the actor lies along u, feet at the
+    right) and on one looking straight down (no feet rule)."""
+    m = np.zeros((60, 80), bool)
+    m[10:30, 10:50] = True                          # the actor, head left, feet right
+    m[33:37, 20:24] = True                          # a hand by the shoulder: kept
+    m[33:37, 46:50] = True                          # by the feet: dropped
+    out = F._remove_small(m, 100, fill_holes=False, attach=4, down=(1.0, 0.0))
+    assert out[33:37, 20:24].all() and not out[33:37, 46:50].any()
+    # the upright rule takes both pieces, below the actor in the image, for feet shadows
+    up = F._remove_small(m, 100, fill_holes=False, attach=4)
+    assert not up[33:37, 20:24].any() and not up[33:37, 46:50].any()
+    top = F._remove_small(m, 100, fill_holes=False, attach=4, down=None)
+    assert top[33:37, 20:24].all() and top[33:37, 46:50].all()
+
+
 def test_background_mixture_two_modes():
     """A pixel block flickering between two colours on the plate is background in
     both states with K=2 while the colour half-way between is foreground; K=1
