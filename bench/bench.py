@@ -56,10 +56,38 @@ def open_take(take, cam_idx=None):
     return cams, src, plates, gt
 
 
-def run_one(take, cam_idx, frames=None, config=None, background=None):
+class _Rotated:
+    """A FrameSource whose frames are turned 90 degrees clockwise (a portrait-mounted camera)."""
+
+    def __init__(self, src):
+        self.src, self.frame_count = src, src.frame_count
+
+    def read(self, i):
+        import cv2
+        return cv2.rotate(self.src.read(i), cv2.ROTATE_90_CLOCKWISE)
+
+    def close(self):
+        self.src.close()
+
+
+def roll_camera(cam):
+    """The camera whose image is ``cam``'s turned 90 degrees clockwise (cv2.ROTATE_90_CLOCKWISE:
+    pixel (u, v) -> (H - 1 - v, u)): camera axes x' = -y, y' = x; no lens distortion."""
+    from markerless_mocap.core.camera import Camera
+    if cam.has_distortion:
+        raise ValueError(f"camera {cam.name}: roll_camera handles undistorted cameras only")
+    P = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    W, H = cam.size
+    return Camera.from_intrinsics(cam.name, (H, W), cam.fy, cam.fx, H - 1 - cam.cy, cam.cx, None, P @ cam.R, P @ cam.t)
+
+
+def run_one(take, cam_idx, frames=None, config=None, background=None, roll=()):
     """Track ``take`` with cameras ``cam_idx``; ``background``: BackgroundModel keyword
-    arguments (None: the defaults) -> dict of figures."""
+    arguments (None: the defaults); ``roll``: positions in ``cam_idx`` of cameras turned
+    90 degrees (frames and calibration, :func:`roll_camera`) -> dict of figures."""
     cams, src, plates, gt = open_take(take, cam_idx)
+    for i in roll:
+        cams[i], src[i], plates[i] = roll_camera(cams[i]), _Rotated(src[i]), _Rotated(plates[i])
     bgs = None
     if background is not None:
         from markerless_mocap.core.features import BackgroundModel
@@ -118,11 +146,13 @@ def main(argv=None):
             if motion not in a.motions.split(","):
                 continue
             take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames)
-            s = run_one(take, (0, 1, 2, 3))
-            s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, other rig)"
-            rows.append(s)
-            print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked {100 * s['tracked_fraction']:5.1f}%, "
-                  f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
+            for roll in ((), (1, 2)) if (arm, leg) != (1.0, 1.0) else ((),):
+                s = run_one(take, (0, 1, 2, 3), roll=roll)
+                s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, other rig" + (
+                    f", cameras {', '.join(str(i + 1) for i in roll)} rolled 90 deg)" if roll else ")")
+                rows.append(s)
+                print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
+                      f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
     print()
     print(f"| motion | cameras | resolution | MPJPE (mm) | offset-removed (mm) | wrist+ankle (mm) | "
           f"angle (deg) | frames tracked | s/frame ({os.cpu_count()} cores) |")
