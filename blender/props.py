@@ -119,6 +119,13 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
                     "(about 0.4 s per frame slower)",
         default=True,
     )
+    use_straighten: BoolProperty(
+        name="Straighten Folded Arms",
+        description="After each frame's fit, also try an elbow or arm folded far (past 30 degrees, "
+                    "with no mirror within its bounds) nearly straight, and keep it if it explains "
+                    "the images better: a forearm lost from the silhouettes folds into the trunk",
+        default=True,
+    )
     use_reinit: BoolProperty(
         name="Re-initialise When Lost",
         description="After 3 frames in a row flagged lost, find the actor again from the visual hull "

@@ -98,6 +98,7 @@ class TakeResult:
     recovered: list = field(default_factory=list)      #: video frame indices re-fitted after a loss
     coupled: list = field(default_factory=list)        #: per frame, particle-filter targets used in the fit
     flipped: dict = field(default_factory=dict)        #: mirror hypothesis DOF -> frames where it was kept
+    straightened: dict = field(default_factory=dict)   #: folded-arm hypothesis DOF -> frames where it was kept
     reinitialised: list = field(default_factory=list)  #: video frame indices re-initialised after a run of losses
     config: object = None                              #: the TrackerConfig used
     skel: object = None
@@ -121,6 +122,8 @@ class TakeResult:
             self.reinitialised.append(int(frame))
         for d in res.flipped:
             self.flipped.setdefault(d, []).append(int(frame))
+        for d in res.straightened:
+            self.straightened.setdefault(d, []).append(int(frame))
         if res.lost:
             self.lost.append(int(frame))
 
@@ -141,6 +144,9 @@ class TakeResult:
                                  "reinitialised_frames": list(self.reinitialised)},
             "mirror_hypotheses": {"dofs": list(getattr(cfg, "limb_flips", ()) or ()),
                                   "kept_frames": {d: list(v) for d, v in sorted(self.flipped.items())}},
+            "folded_arm_hypotheses": {"dofs": list(getattr(cfg, "relax_dofs", ()) or ()),
+                                      "min_deg": getattr(cfg, "relax_min_deg", None),
+                                      "kept_frames": {d: list(v) for d, v in sorted(self.straightened.items())}},
             "oriented_edges": {"on": on("oriented_edges")},
             "particle_filters": {"on": on("particle_filters"),
                                  "coupled_fraction": {t: v / n for t, v in sorted(counts.items())}},

@@ -187,10 +187,12 @@ class TrackerConfig:
     limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     flip_min_deg: float = 2.0
     flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
-    #: a DOF whose mirror lies outside its soft bounds (an elbow bends one way only) is
-    #: tried nearly straight instead, at a quarter of its angle, when it is bent by more
-    #: than this (degrees; 0: never): a forearm lost from the silhouettes folds into the
-    #: trunk, where they cannot tell (short-sleeved actor from its joints: 32 -> 25 mm)
+    #: folded-arm hypotheses: a DOF of ``relax_dofs`` whose mirror lies outside its soft
+    #: bounds (an elbow bends one way only) is tried nearly straight instead, at a quarter
+    #: of its angle, when it is bent by more than ``relax_min_deg`` (degrees; 0: never): a
+    #: forearm lost from the silhouettes folds into the trunk, where they cannot tell
+    #: (short-sleeved actor from its joints: 32 -> 25 mm).  Empty: off.
+    relax_dofs: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     relax_min_deg: float = 30.0
     #: frames in a row still lost after the hierarchical recovery before the tracker
     #: re-initialises (core.autoinit.reinitialise: root re-found from the visual hull, yaw
@@ -200,14 +202,16 @@ class TrackerConfig:
 
 
 def config_from_switches(collisions=True, oriented_edges=False, particle_filters=False, sizing=True,
-                         mirror_hypotheses=True, reinit=True, **kw):
+                         mirror_hypotheses=True, straighten=True, reinit=True, **kw):
     """TrackerConfig from the user-facing on / off switches (the Track panel's and the
-    command line's): ``mirror_hypotheses`` and ``reinit`` switch the default
-    ``limb_flips`` / ``reinit_after`` on or off; ``kw`` go to TrackerConfig as they are."""
+    command line's): ``mirror_hypotheses``, ``straighten`` and ``reinit`` switch the
+    default ``limb_flips`` / ``relax_dofs`` / ``reinit_after`` on or off; ``kw`` go to
+    TrackerConfig as they are."""
     d = TrackerConfig()
     return TrackerConfig(collisions=collisions, oriented_edges=oriented_edges,
                          particle_filters=particle_filters, size_from_silhouettes=sizing,
                          limb_flips=d.limb_flips if mirror_hypotheses else (),
+                         relax_dofs=d.relax_dofs if straighten else (),
                          reinit_after=d.reinit_after if reinit else 0, **kw)
 
 
@@ -229,6 +233,7 @@ class FrameResult:
     recovered: bool = False       #: this frame was re-fitted after being flagged lost
     coupled: tuple = ()           #: targets of the particle filters that pulled this frame's fit
     flipped: tuple = ()           #: mirror hypotheses (TrackerConfig.limb_flips) kept this frame
+    straightened: tuple = ()      #: folded-arm hypotheses (TrackerConfig.relax_dofs) kept this frame
     reinitialised: bool = False   #: re-initialised from the visual hull after a run of lost frames
 
 
@@ -379,7 +384,7 @@ class Tracker:
             pose, info2 = self.refine_oriented(obs, pose, images)
             info = {**info, "iterations": info["iterations"] + info2["iterations"]}
         res = self._result(obs, pose, info["iterations"])
-        if self.cfg.limb_flips:
+        if self.cfg.limb_flips or (self.cfg.relax_dofs and self.cfg.relax_min_deg):
             res = self.try_flips(obs, res, pred)
         if res.lost and self.cfg.recover:
             res = self.recover(obs, res)
@@ -394,24 +399,29 @@ class Tracker:
         return res
 
     def try_flips(self, obs, res, pred):
-        """Mirror hypotheses (``TrackerConfig.limb_flips``): for each listed DOF in turn,
-        negate it in the current best pose (or, when the mirror lies outside the soft
-        bounds and the DOF is bent past ``relax_min_deg``, set it to a quarter of its
-        angle), refit every DOF from there, and keep the result when its score (coverage +
-        near fraction) beats the current one.  ``res.flipped`` lists the DOFs whose
-        hypothesis was kept."""
+        """Mirror and folded-arm hypotheses: for each DOF of ``TrackerConfig.limb_flips``
+        and ``relax_dofs`` in turn, negate it in the current best pose (``limb_flips``,
+        when the mirror lies within the soft bounds) or, when the mirror lies outside them
+        and the DOF is bent past ``relax_min_deg``, set it to a quarter of its angle
+        (``relax_dofs``); refit every DOF from there, and keep the result when its score
+        (coverage + near fraction) beats the current one.  ``res.flipped`` lists the
+        DOFs whose mirror was kept, ``res.straightened`` those kept nearly straight."""
         lo, hi = soft_bounds()
         best, s0 = res, res.coverage + res.near_fraction
-        flipped = []
-        for name in self.cfg.limb_flips:
+        kept = {"mirror": [], "relax": []}
+        names = list(dict.fromkeys(tuple(self.cfg.limb_flips) + tuple(self.cfg.relax_dofs)))
+        for name in names:
             k = sk.DOF[name] - sk.N_ROOT
             a = best.pose.angles[k]
             if abs(a) < np.radians(self.cfg.flip_min_deg):
                 continue
             if lo[k] <= -a <= hi[k]:
-                b = -a
-            elif self.cfg.relax_min_deg and abs(a) > np.radians(self.cfg.relax_min_deg):
-                b = 0.25 * a     # no mirror within the bounds (an elbow folded far): nearly straight
+                if name not in self.cfg.limb_flips:
+                    continue
+                b, kind = -a, "mirror"
+            elif (name in self.cfg.relax_dofs and self.cfg.relax_min_deg
+                  and abs(a) > np.radians(self.cfg.relax_min_deg)):
+                b, kind = 0.25 * a, "relax"   # no mirror within the bounds (an elbow folded far)
             else:
                 continue
             start = best.pose.copy()
@@ -422,10 +432,10 @@ class Tracker:
             sa = alt.coverage + alt.near_fraction
             if sa > s0:
                 best, s0 = alt, sa
-                flipped.append(name)
+                kept[kind].append(name)
             else:
                 best.iterations = alt.iterations
-        best.flipped = tuple(flipped)
+        best.flipped, best.straightened = tuple(kept["mirror"]), tuple(kept["relax"])
         return best
 
     def recover(self, obs, res):

@@ -47,6 +47,9 @@ def add_arguments(p):
                    help="colour particle filters on hands, feet and head pull the model's limb ends")
     p.add_argument("--no-mirror-hypotheses", action="store_true",
                    help="do not try each arm swung / elbow bent the other way after each frame's fit")
+    p.add_argument("--no-straighten", action="store_true",
+                   help="do not try an arm or elbow folded far (past 30 degrees, no mirror within its "
+                        "bounds) nearly straight after each frame's fit")
     p.add_argument("--no-reinit", action="store_true",
                    help="do not re-initialise from the visual hull after 3 lost frames in a row")
     p.add_argument("--out", required=True, metavar="DIR")
@@ -83,6 +86,7 @@ def _config(args):
                                 sizing=not getattr(args, "no_sizing", False),
                                 particle_filters=getattr(args, "particle_filters", False),
                                 mirror_hypotheses=not getattr(args, "no_mirror_hypotheses", False),
+                                straighten=not getattr(args, "no_straighten", False),
                                 reinit=not getattr(args, "no_reinit", False))
 
 

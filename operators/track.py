@@ -352,7 +352,8 @@ def tracker_config(settings):
     """TrackerConfig from the scene's switches (``scene.mocap``) and footage frame rate."""
     return config_from_switches(collisions=settings.use_collisions, oriented_edges=settings.use_oriented_edges,
                                 particle_filters=settings.use_particle_filters, sizing=settings.use_sizing,
-                                mirror_hypotheses=settings.use_limb_flips, reinit=settings.use_reinit,
+                                mirror_hypotheses=settings.use_limb_flips, straighten=settings.use_straighten,
+                                reinit=settings.use_reinit,
                                 fps=settings.footage_fps or TrackerConfig.fps)
 
 

@@ -225,6 +225,7 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
             col.prop(m, "use_oriented_edges")
             col.prop(m, "use_particle_filters")
             col.prop(m, "use_limb_flips")
+            col.prop(m, "use_straighten")
             col.prop(m, "use_reinit")
             col.prop(m, "use_sizing")
             if m.footage_frames:

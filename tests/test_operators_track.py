@@ -188,13 +188,14 @@ def test_track_panel_switches_reach_the_tracker(ready):
     m = scene.mocap
     assert T.make_job(scene).config.collisions and not T.make_job(scene).config.particle_filters
     assert T.make_job(scene).config.limb_flips and T.make_job(scene).config.reinit_after > 0
+    assert T.make_job(scene).config.relax_dofs
     m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = False, True, True, False
-    m.use_limb_flips = m.use_reinit = False
+    m.use_limb_flips = m.use_straighten = m.use_reinit = False
     try:
         cfg = T.make_job(scene).config
         assert (cfg.collisions, cfg.oriented_edges, cfg.particle_filters, cfg.size_from_silhouettes) == \
             (False, True, True, False)
-        assert cfg.limb_flips == () and cfg.reinit_after == 0
+        assert cfg.limb_flips == () and cfg.relax_dofs == () and cfg.reinit_after == 0
         assert cfg.fps == pytest.approx(m.footage_fps) and m.footage_fps > 0
         from markerless_mocap.panels import main as panels
         from test_operators_footage import StubLayout
@@ -203,7 +204,7 @@ def test_track_panel_switches_reach_the_tracker(ready):
                                    type("Ctx", (), {"scene": scene})())
         drawn = {n for k, n in log if k == "prop"}
         assert {"use_collisions", "use_oriented_edges", "use_particle_filters", "use_sizing",
-                "use_limb_flips", "use_reinit"} <= drawn
+                "use_limb_flips", "use_straighten", "use_reinit"} <= drawn
     finally:
         m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = True, False, False, True
-        m.use_limb_flips = m.use_reinit = True
+        m.use_limb_flips = m.use_straighten = m.use_reinit = True

@@ -55,6 +55,7 @@ def test_track_writes_every_output(tracked):
     assert ext["collisions"]["max_penetration_m"] == rep["max_penetration_m"]
     assert ext["particle_filters"]["coupled_fraction"] == {}
     assert ext["mirror_hypotheses"]["dofs"] and ext["reinitialisation"]["after_lost_frames"] == 3
+    assert ext["folded_arm_hypotheses"]["dofs"] and ext["folded_arm_hypotheses"]["min_deg"] == 30.0
     trc = read_trc(str(tracked / "take.trc"))
     assert trc["names"] == list(TRC_JOINTS)
     assert list(trc["frames"]) == [1, 2, 3]
@@ -63,15 +64,17 @@ def test_track_writes_every_output(tracked):
 
 
 def test_track_switches_are_reported(tmp_path):
-    """--particle-filters --oriented-edges --no-collisions --no-mirror-hypotheses --no-reinit
-    reach the tracker and the report says so, with how often each limb-end filter pulled the fit."""
+    """--particle-filters --oriented-edges --no-collisions --no-mirror-hypotheses --no-straighten
+    --no-reinit reach the tracker and the report says so, with how often each limb-end filter
+    pulled the fit."""
     out = tmp_path / "on"
     r = cli(*track_args(out, extra=("--no-blend", "--particle-filters", "--oriented-edges", "--no-collisions",
-                                    "--no-mirror-hypotheses", "--no-reinit")))
+                                    "--no-mirror-hypotheses", "--no-straighten", "--no-reinit")))
     assert r.returncode == 0, r.stderr[-3000:]
     ext = json.loads((out / "report.json").read_text())["extensions"]
     assert ext["particle_filters"]["on"] and ext["oriented_edges"]["on"] and not ext["collisions"]["on"]
     assert ext["mirror_hypotheses"] == {"dofs": [], "kept_frames": {}}
+    assert ext["folded_arm_hypotheses"]["dofs"] == [] and ext["folded_arm_hypotheses"]["kept_frames"] == {}
     assert ext["reinitialisation"]["after_lost_frames"] == 0
     frac = ext["particle_filters"]["coupled_fraction"]
     assert set(frac) <= {"l_hand", "r_hand", "l_foot", "r_foot", "head"}

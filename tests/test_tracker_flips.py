@@ -115,19 +115,34 @@ def test_a_far_folded_elbow_is_tried_nearly_straight():
     truth, _ = _poses(skel)
     k = sk.DOF["r_forearm.x"] - sk.N_ROOT
     obs = _obs(skel, body, truth)
-    for relax, folded, expect in ((30.0, 100.0, [25.0]), (0.0, 100.0, []), (30.0, 20.0, []), (30.0, 3.0, [-3.0])):
-        t = Tracker(skel, body, TrackerConfig(collisions=False, limb_flips=("r_forearm.x",),
-                                              relax_min_deg=relax))
-        pose = truth.copy()
-        pose.angles[k] = np.radians(folded)
-        tried = []
-        fit = t.fit
+    cases = (((), 30.0, 100.0, [25.0]), (("r_forearm.x",), 30.0, 100.0, [25.0]), (("r_forearm.x",), 0.0, 100.0, []),
+             (("r_forearm.x",), 30.0, 20.0, []), (("r_forearm.x",), 30.0, 3.0, [-3.0]), ((), 30.0, 3.0, []))
+    for flips, relax, folded, expect in cases:
+        # the folded-arm hypothesis has its own list: it runs with the mirrors off, and
+        # turned off alone (relax_dofs empty) it leaves the mirrors
+        for relax_dofs in (("r_forearm.x",), ()):
+            if not relax_dofs and folded < 30:
+                continue
+            t = Tracker(skel, body, TrackerConfig(collisions=False, limb_flips=flips, relax_dofs=relax_dofs,
+                                                  relax_min_deg=relax))
+            _check(t, obs, truth, k, folded, expect if relax_dofs else [], (flips, relax, folded))
 
-        def spy(obs_, start, **kw):
-            tried.append(round(float(np.degrees(start.angles[k])), 6))
-            return fit(obs_, start, **kw)
-        t.fit = spy
-        res = t._result(obs, pose, 0)
-        out = t.try_flips(obs, res, pose)
-        assert tried == expect, (relax, folded, tried)
-        assert out.coverage + out.near_fraction >= res.coverage + res.near_fraction
+
+def _check(t, obs, truth, k, folded, expect, case):
+    """try_flips from ``truth`` with DOF ``k`` at ``folded`` degrees: the starts it tries
+    are ``expect`` (degrees), it never scores worse, and reports a kept one by kind."""
+    pose = truth.copy()
+    pose.angles[k] = np.radians(folded)
+    tried = []
+    fit = t.fit
+
+    def spy(obs_, start, **kw):
+        tried.append(round(float(np.degrees(start.angles[k])), 6))
+        return fit(obs_, start, **kw)
+    t.fit = spy
+    res = t._result(obs, pose, 0)
+    out = t.try_flips(obs, res, pose)
+    assert tried == expect, (case, tried)
+    assert out.coverage + out.near_fraction >= res.coverage + res.near_fraction
+    kept, other = (out.straightened, out.flipped) if folded >= 30 else (out.flipped, out.straightened)
+    assert other == () and set(kept) <= ({"r_forearm.x"} if expect else set())
