@@ -72,16 +72,22 @@ def background_models(plates, sources, frames, n_median=15):
     Without a plate the background is learnt from ``n_median`` frames spread over the
     take (the actor moves, so each pixel's mixture is dominated by the background).
     """
-    bgs = []
-    for ci, src in enumerate(sources):
+    def one(ci):
         if plates and plates[ci] is not None:
             pl = plates[ci]
             imgs = [pl.read(i) for i in range(min(pl.frame_count, 10))]
         else:
             idx = np.linspace(frames.start, frames.stop - 1, min(n_median, len(frames))).astype(int)
-            imgs = [src.read(int(i)) for i in idx]
-        bgs.append(BackgroundModel().fit(imgs))
-    return bgs
+            imgs = [sources[ci].read(int(i)) for i in idx]
+        return BackgroundModel().fit(imgs)
+
+    # one camera per thread: the EM is numpy on large arrays, which releases the GIL
+    # (with the EM rewrite, 4 cameras at 800x600 plates of 5 frames: 14.6 -> 5.7 s on 2 cores)
+    workers = max(1, min(len(sources), os.cpu_count() or 1))
+    if workers == 1:
+        return [one(ci) for ci in range(len(sources))]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(one, range(len(sources))))
 
 
 @dataclass

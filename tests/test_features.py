@@ -195,6 +195,52 @@ def test_background_mixture_two_modes():
     assert bg2.means.shape == (2, H, W, 3) and bg2.sigmas.min() >= bg2.sigma_floor - 1e-4
 
 
+def _em_reference(X, K, floor2, n_iter):
+    """The per-pixel EM written plainly, with (K, P, T, 3) differences."""
+    P, T, _ = X.shape
+    med = np.median(X, axis=1)
+    mu = [med]
+    dmin = ((X - med[:, None]) ** 2).sum(-1)
+    for _ in range(1, K):
+        c = X[np.arange(P), np.argmax(dmin, axis=1)]
+        mu.append(c)
+        dmin = np.minimum(dmin, ((X - c[:, None]) ** 2).sum(-1))
+    mu = np.stack(mu).astype(np.float64)
+    var = np.full((K, P), floor2)
+    wt = np.full((K, P), 1.0 / K)
+    for _ in range(n_iter):
+        d2 = ((X[None] - mu[:, :, None]) ** 2).sum(-1)
+        logr = np.log(wt)[..., None] - 1.5 * np.log(var)[..., None] - d2 / (2.0 * var[..., None])
+        r = np.exp(logr - logr.max(0, keepdims=True))
+        r /= r.sum(0, keepdims=True)
+        nk = r.sum(2) + 1e-6
+        wt = nk / T
+        mu = np.einsum("kpt,ptc->kpc", r, X) / nk[..., None]
+        d2 = ((X[None] - mu[:, :, None]) ** 2).sum(-1)
+        var = np.maximum((r * d2).sum(2) / (3.0 * nk), floor2)
+        wt = np.maximum(wt, 1e-3)
+        wt /= wt.sum(0, keepdims=True)
+    return mu, var, wt
+
+
+def test_background_em_matches_the_plain_formulation():
+    """The EM's expanded squared distances (no (K, P, T, 3) array) give the plain
+    formulation's means, variances and weights (seeded plates: two colour modes, noise)."""
+    rng = np.random.default_rng(3)
+    P, T = 500, 9
+    base = rng.uniform(20, 235, (P, 1, 3))
+    alt = rng.uniform(20, 235, (P, 1, 3))
+    X = np.where(rng.random((P, T, 1)) < 0.3, alt, base) + rng.normal(0, 3, (P, T, 3))
+    X = np.clip(X, 0, 255).astype(np.float32)
+    for K in (2, 3):                 # (K = 1 has no EM: median and spread)
+        bg = F.BackgroundModel(n_components=K)
+        m, v, w = bg._em(X, K, 16.0)
+        mr, vr, wr = _em_reference(X.astype(np.float64), K, 16.0, bg.n_iter)
+        np.testing.assert_allclose(m, mr, atol=0.02)
+        np.testing.assert_allclose(v, vr, rtol=2e-3, atol=0.02)
+        np.testing.assert_allclose(w, wr, atol=1e-3)
+
+
 def test_background_transient_object_on_plate_is_not_background():
     """Something in 1 of 8 plate frames (or the actor, when learning from the take)
     is not background with the default min_weight; it is with min_weight=0."""
