@@ -81,10 +81,11 @@ def roll_camera(cam):
     return Camera.from_intrinsics(cam.name, (H, W), cam.fy, cam.fx, H - 1 - cam.cy, cam.cx, None, P @ cam.R, P @ cam.t)
 
 
-def run_one(take, cam_idx, frames=None, config=None, background=None, roll=()):
+def run_one(take, cam_idx, frames=None, config=None, background=None, roll=(), work_actor_px=0):
     """Track ``take`` with cameras ``cam_idx``; ``background``: BackgroundModel keyword
     arguments (None: the defaults); ``roll``: positions in ``cam_idx`` of cameras turned
-    90 degrees (frames and calibration, :func:`roll_camera`) -> dict of figures."""
+    90 degrees (frames and calibration, :func:`roll_camera`); ``work_actor_px``: as
+    track_frames' (0: full resolution) -> dict of figures."""
     cams, src, plates, gt = open_take(take, cam_idx)
     for i in roll:
         cams[i], src[i], plates[i] = roll_camera(cams[i]), _Rotated(src[i]), _Rotated(plates[i])
@@ -97,7 +98,8 @@ def run_one(take, cam_idx, frames=None, config=None, background=None, roll=()):
     rng = range(src[0].frame_count if frames is None else min(frames, src[0].frame_count))
     t0 = time.perf_counter()
     state = None
-    for state, *_ in track_frames(cams, src, rng, joints, plates=plates, config=config, bgs=bgs):
+    for state, *_ in track_frames(cams, src, rng, joints, plates=plates, config=config, bgs=bgs,
+                                  work_actor_px=work_actor_px):
         pass
     wall = time.perf_counter() - t0
     est = np.array(state.joints)
@@ -120,6 +122,9 @@ def main(argv=None):
                     help="4-camera runs with each robustness extension switched off / on")
     ap.add_argument("--others", action=argparse.BooleanOptionalAction, default=True,
                     help="also track the other actors' takes (generated 4-camera rig) from their joints")
+    ap.add_argument("--hires", action="store_true",
+                    help="also the kick rendered at 1600x1200 (4 cameras; about 14 minutes to render once), "
+                         "at full resolution and resized so that the actor is 400 px tall")
     ap.add_argument("--auto", action="store_true",
                     help="--init auto on takes whose actor differs from the generic model")
     a = ap.parse_args(argv)
@@ -153,6 +158,14 @@ def main(argv=None):
                 rows.append(s)
                 print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
                       f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
+    if a.hires:
+        take = ensure_take(a.cache, "kick", (1600, 1200), a.frames, n_cameras=4)
+        for work in (0, 400):
+            s = run_one(take, (0, 1, 2, 3), work_actor_px=work)
+            s["motion"] = "kick (4-camera ring" + (", resized: actor 400 px)" if work else ")")
+            rows.append(s)
+            print(f"{s['motion']} 1600x1200: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked {100 * s['tracked_fraction']:5.1f}%, "
+                  f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
     print()
     print(f"| motion | cameras | resolution | MPJPE (mm) | offset-removed (mm) | wrist+ankle (mm) | "
           f"angle (deg) | frames tracked | s/frame ({os.cpu_count()} cores) |")

@@ -17,6 +17,8 @@ from bpy.props import (
     StringProperty,
 )
 
+from ..core.pipeline import WORK_ACTOR_PX
+
 RIG_COLLECTION = "Mocap Rig"
 
 
@@ -118,6 +120,14 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
                     "bent the other way, and keep what explains the images better "
                     "(about 0.4 s per frame slower)",
         default=True,
+    )
+    work_actor_px: IntProperty(
+        name="Working Actor Height",
+        description="Footage in which a 1.75 m actor at the rig's centre looks taller than this many "
+                    "pixels is tracked on frames resized so that he is this tall: faster, less "
+                    "accurate (1600x1200 kick: 1.3 s and 11.2 mm per frame at 400 px, 2.0 s and "
+                    "7.2 mm at full resolution). 0: full resolution",
+        default=WORK_ACTOR_PX, min=0, soft_min=150, soft_max=2000, subtype='PIXEL',
     )
     use_straighten: BoolProperty(
         name="Straighten Folded Arms",

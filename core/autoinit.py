@@ -454,12 +454,13 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     report.update(score=float(sc), residual_px=float(med), near_fraction=float(frac), coverage=float(cov),
                   segment_lengths_m={k: float(v) for k, v in tracker.skel.lengths.items()},
                   seconds=time.perf_counter() - t0)
-    report["confident"] = bool(cov >= 0.8 and med <= cfg.lost_residual_px
+    ps = cfg.pixel_scale or 1.0
+    report["confident"] = bool(cov >= 0.8 and med <= cfg.lost_residual_px * ps
                                and (report["score_margin"] or 0) > 0.05)
-    if cov < MIN_COVERAGE or med > MAX_RESIDUAL_PX:
+    if cov < MIN_COVERAGE or med > MAX_RESIDUAL_PX * ps:
         raise MocapInputError(f"automatic initialisation failed: best fit explains {100 * cov:.0f}% of the "
                               f"actor's outline with a median residual of {med:.1f} px (need >= "
-                              f"{100 * MIN_COVERAGE:.0f}% and <= {MAX_RESIDUAL_PX:.0f} px); start the take "
+                              f"{100 * MIN_COVERAGE:.0f}% and <= {MAX_RESIDUAL_PX * ps:.0f} px); start the take "
                               f"in an A-pose in view of the cameras or give --init-joints")
     return tracker.skel, tracker.body, pose, report
 
@@ -512,7 +513,8 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
 
 
 def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
-                      refine_frames=16, keep_frames=4, refine_lengths=False, length_prior=0.3):
+                      refine_frames=16, keep_frames=4, refine_lengths=False, length_prior=0.3,
+                      work_actor_px=None):
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
     The first ``refine_frames`` frames are tracked once with the single-frame model, from
@@ -524,10 +526,13 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     refined over ``keep_frames`` of them (:func:`refine_model`, lengths kept), then the
     take is tracked from its first frame with the refined, frozen model.  Yields ``(state, frame_index, FrameResult, joints (15, 3))``
     as track_frames does; ``report`` (a dict, if given) receives the initialisation
-    report under ``"auto_init"``.
+    report under ``"auto_init"``.  ``work_actor_px``: as track_frames' (None: its default).
     """
-    from .pipeline import background_models, observe, track_frames
-    cfg = config or TrackerConfig()
+    from .pipeline import (WORK_ACTOR_PX, background_models, observe, track_frames, with_pixel_scale,
+                           working_rig)
+    work_actor_px = WORK_ACTOR_PX if work_actor_px is None else work_actor_px
+    cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
+    cfg = with_pixel_scale(config, cameras)
     frames = list(frames)
     if not frames:
         raise MocapInputError("automatic initialisation: empty frame range")
@@ -594,7 +599,7 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     init_seconds = rep["seconds_with_refinement"]
     for n, (state, fi, res, J) in enumerate(track_frames(cameras, sources, frames, plates=plates, model=model,
                                                          config=cfg, skel=skel, body=body, pose0=pose0,
-                                                         bgs=bgs)):
+                                                         bgs=bgs, work_actor_px=work_actor_px)):
         if n == 0:      # the first frame carries the initialisation's cost
             res.seconds += init_seconds
             state.seconds[0] = res.seconds

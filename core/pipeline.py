@@ -188,8 +188,114 @@ def observe(images, cameras, bgs, pool=None):
     return list(pool.map(one, range(len(cameras))))
 
 
+#: the tracker's pixel tolerances (near / lost thresholds) were set on studio takes where
+#: a 1.75 m actor at the rig's centre is this many pixels tall (core.tracker.TrackerConfig
+#: pixel_scale; :func:`pixel_scale`)
+TUNED_ACTOR_PX = (230.0, 410.0)
+#: default working resolution (:func:`working_rig`): 0 = track at full resolution.  With
+#: the tolerances scaled, full resolution is the more accurate (native 1600x1200 kick:
+#: 7.2 mm at 2.0 s per frame; resized so that the actor is 400 px tall: 11.2 mm at 1.3 s)
+WORK_ACTOR_PX = 0
+ACTOR_HEIGHT_M = 1.75
+
+
+def rig_centre(cameras, fallback_depth=4.0):
+    """World point (3,) nearest to every camera's optical axis (least squares); for one
+    camera or near-parallel axes, ``fallback_depth`` metres in front of the first."""
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for cam in cameras:
+        d = cam.R[2]                          # optical axis in world
+        M = np.eye(3) - np.outer(d, d)
+        A += M
+        b += M @ cam.center
+    if len(cameras) < 2 or np.linalg.cond(A) > 1e6:
+        return cameras[0].center + fallback_depth * cameras[0].R[2]
+    return np.linalg.solve(A, b)
+
+
+def actor_heights_px(cameras, height_m=ACTOR_HEIGHT_M):
+    """Projected height (px) per camera of a vertical ``height_m`` segment centred on the
+    rig's centre (:func:`rig_centre`; world Z up); None for a camera it is not in front of."""
+    c = rig_centre(cameras)
+    seg = np.array([c - [0, 0, height_m / 2], c + [0, 0, height_m / 2]])
+    out = []
+    for cam in cameras:
+        if not cam.in_front(seg).all():
+            out.append(None)
+            continue
+        uv = cam.project(seg)
+        out.append(float(np.linalg.norm(uv[1] - uv[0])))
+    return out
+
+
+def pixel_scale(cameras, tuned=TUNED_ACTOR_PX):
+    """Factor for the tracker's pixel tolerances (``TrackerConfig.pixel_scale``): 1 when
+    the actor's median projected height over the cameras (:func:`actor_heights_px`) lies
+    within ``tuned``, else that height over the nearest end of it.  At 1600x1200 (actor
+    about 710 px) the unscaled thresholds flagged every frame of the kick lost, and the
+    recovery that then ran on every frame made it 3.0 s per frame instead of 2.0."""
+    h = [v for v in actor_heights_px(cameras) if v is not None]
+    if not h:
+        return 1.0
+    m = float(np.median(h))
+    lo, hi = tuned
+    return m / hi if m > hi else (m / lo if m < lo else 1.0)
+
+
+def with_pixel_scale(config, cameras):
+    """``config`` (TrackerConfig or None) with ``pixel_scale`` from :func:`pixel_scale`
+    unless it was set."""
+    cfg = config or TrackerConfig()
+    if cfg.pixel_scale is None:
+        cfg = dataclasses.replace(cfg, pixel_scale=pixel_scale(cameras))
+    return cfg
+
+
+def working_cameras(cameras, actor_px=WORK_ACTOR_PX):
+    """(cameras at the working resolution, scale per camera).
+
+    A camera in which a 1.75 m actor at the rig's centre would be taller than
+    ``actor_px`` pixels (:func:`actor_heights_px`) is scaled down so that he is that tall
+    (``Camera.scaled``: intrinsics follow ``cv2.resize``'s pixel centres); the others
+    (and cameras without an image size) are kept.  Never scales up.  ``actor_px`` 0 or
+    None: full resolution."""
+    heights = actor_heights_px(cameras) if actor_px else [None] * len(cameras)
+    cams, scales = [], []
+    for cam, h in zip(cameras, heights):
+        f = 1.0 if (not actor_px or cam.size is None or h is None or h <= actor_px) else actor_px / h
+        cams.append(cam.scaled(f) if f < 1.0 else cam)
+        scales.append(f)
+    return cams, scales
+
+
+def working_rig(cameras, sources, plates=None, actor_px=WORK_ACTOR_PX):
+    """Cameras, footage and plates at the working resolution.
+
+    The cameras are :func:`working_cameras`'; the frames (and plates) of a scaled camera
+    are resized on reading (:class:`core.video.ScaledSource`).  The poses and joints
+    tracked are in world units either way; pixel figures (residuals) are working pixels.
+    Returns (cameras, sources, plates, scales (list of float per camera)).
+    """
+    cams, scales = working_cameras(cameras, actor_px)
+    srcs, pls = scaled_sources(cams, scales, sources, plates)
+    return cams, srcs, pls, scales
+
+
+def scaled_sources(work_cams, scales, sources, plates=None):
+    """``(sources, plates)`` of :func:`working_rig`: those of cameras with a scale below 1
+    wrapped to resize their frames to the working camera's size."""
+    from .video import ScaledSource
+    srcs, pls = [], []
+    for ci, (cam, f) in enumerate(zip(work_cams, scales)):
+        pl = plates[ci] if plates else None
+        srcs.append(ScaledSource(sources[ci], cam.size) if f < 1.0 else sources[ci])
+        pls.append(ScaledSource(pl, cam.size) if (f < 1.0 and pl is not None) else pl)
+    return srcs, (pls if plates else plates)
+
+
 def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
-                 skel=None, body=None, pose0=None, bgs=None):
+                 skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX):
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
@@ -197,9 +303,14 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     ``skel``, ``body`` and ``pose0`` (e.g. an armature the artist sized and posed).
     ``state`` is the :class:`TakeResult` being filled (the same object every time), so a
     consumer that stops early keeps what was tracked.  ``bgs``: background models already
-    learnt (one per camera), else they are learnt from the plates (or the take).
+    learnt (one per camera, at the working resolution), else they are learnt from the
+    plates (or the take).  ``work_actor_px``: footage that shows the actor taller than
+    this is tracked on frames resized to it (:func:`working_rig`; 0: full resolution).
+    The tracker's pixel tolerances follow the actor's size in the images
+    (:func:`with_pixel_scale`).
     """
-    cfg = config or TrackerConfig()
+    cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
+    cfg = with_pixel_scale(config, cameras)
     fps = getattr(sources[0], "fps", None) if sources else None
     if fps:
         cfg = dataclasses.replace(cfg, fps=float(fps))

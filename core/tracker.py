@@ -169,6 +169,10 @@ class TrackerConfig:
     lost_fraction: float = 0.4
     w_init_joints: float = 300.0    #: per metre, 3-D init-joint term on the first frame
     lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
+    #: multiplies ``near_px``, ``lost_residual_px`` (and the automatic start's refusal
+    #: threshold): they were set where the actor is 230-410 px tall; None = 1 (the pipeline
+    #: entry points set it from the cameras, core.pipeline.pixel_scale)
+    pixel_scale: float = None
     seed: int = 0
     collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)
     oriented_edges: bool = False    #: refine each frame on model-based oriented edges (slower)
@@ -276,8 +280,8 @@ class Tracker:
         d = np.concatenate(ev.model_dist) if ev.model_dist else np.zeros(0)
         if len(d) == 0:
             return float("inf"), 0.0, 0.0, ev
-        return (float(np.median(d)), float(np.mean(d < self.cfg.near_px)),
-                contour_coverage(obs, ev, 2 * self.cfg.near_px), ev)
+        near = self.cfg.near_px * (self.cfg.pixel_scale or 1.0)
+        return (float(np.median(d)), float(np.mean(d < near)), contour_coverage(obs, ev, 2 * near), ev)
 
     def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None, points=None):
         """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info).
@@ -480,6 +484,7 @@ class Tracker:
         if self.collisions is not None:
             depth, _ = self.collisions.max_penetration(sk.forward_kinematics(self.skel, pose), self.body,
                                                        tolerated=False)
-        lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px or frac < self.cfg.lost_fraction
+        lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px * (self.cfg.pixel_scale or 1.0)
+                or frac < self.cfg.lost_fraction
                 or cov < self.cfg.lost_coverage)
         return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, penetration_m=float(depth))

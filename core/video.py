@@ -328,6 +328,26 @@ class FrameSource:
                 f"{self.size[0]}x{self.size[1]}, fps={self.fps})")
 
 
+class ScaledSource:
+    """A frame source whose frames are resized to ``size`` (w, h) on reading
+    (``cv2.INTER_AREA``, the pixel-centre convention of ``core.camera.Camera.resized``).
+    Passes ``frame_count``, ``fps`` and ``path`` through; ``close()`` closes the source."""
+
+    def __init__(self, src, size):
+        self.src = src
+        self.size = (int(size[0]), int(size[1]))
+        self.frame_count = src.frame_count
+        self.fps = getattr(src, "fps", None)
+        self.path = getattr(src, "path", None)
+
+    def read(self, i):
+        import cv2
+        return cv2.resize(self.src.read(i), self.size, interpolation=cv2.INTER_AREA)
+
+    def close(self):
+        self.src.close()
+
+
 def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0):
     """Open one FrameSource per camera and check that the footage is consistent.
 

@@ -17,7 +17,7 @@ import time
 
 from ..core.calib_io import load_calibration
 from ..core.errors import FootageError, MocapInputError
-from ..core.pipeline import load_init_joints, track_frames, write_take_outputs
+from ..core.pipeline import WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames, working_cameras, write_take_outputs
 from ..core.tracker import config_from_switches
 from ..core.video import open_footage, parse_frame_range
 
@@ -52,6 +52,10 @@ def add_arguments(p):
                         "bounds) nearly straight after each frame's fit")
     p.add_argument("--no-reinit", action="store_true",
                    help="do not re-initialise from the visual hull after 3 lost frames in a row")
+    p.add_argument("--work-actor-px", type=int, default=None, metavar="PX",
+                   help="track footage in which a 1.75 m actor at the rig's centre looks taller than PX "
+                        "pixels on frames resized so that he is PX tall: faster, less accurate (default "
+                        f"{WORK_ACTOR_PX}: full resolution)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -114,15 +118,20 @@ def run(args):
                                    f"the camera is {cam.size[0]}x{cam.size[1]}")
             plates.append(src)
     frames = parse_frame_range(args.frames, sources[0].frame_count)
-    init_report = {}
+    work = WORK_ACTOR_PX if getattr(args, "work_actor_px", None) is None else int(args.work_actor_px)
+    if work < 0:
+        raise MocapInputError(f"--work-actor-px {work}: give a positive number of pixels, or 0 for full resolution")
+    work_cams = working_cameras(cameras, work)[0]
+    init_report = {"working_resolution": [list(c.size) for c in work_cams],
+                   "actor_height_px": actor_heights_px(cameras), "pixel_scale": pixel_scale(work_cams)}
     if args.init == "auto":
         from ..core.autoinit import auto_track_frames
         tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
-                                    config=_config(args), report=init_report)
+                                    config=_config(args), report=init_report, work_actor_px=work)
     else:
         _, joints = load_init_joints(args.init_joints, cameras)
         tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
-                               config=_config(args))
+                               config=_config(args), work_actor_px=work)
     fps = sources[0].fps or 30.0
 
     out = os.path.abspath(args.out)

@@ -25,6 +25,7 @@ from ..blender import armature
 from ..blender import body_io
 from ..core.autoinit import auto_initialise
 from ..core.errors import MocapInputError
+from ..core.pipeline import with_pixel_scale
 from .track import active_job, footage_ready, frame_observations, read_inputs, tracker_config
 
 
@@ -37,10 +38,10 @@ def auto_start(scene, frame=None, replace=False):
     if frame not in inputs.valid_frames():
         raise MocapInputError(f"automatic start: frame {frame} has no footage in every camera")
     model = int(scene.mocap.model_variant)
-    config = tracker_config(scene.mocap)
+    config = with_pixel_scale(tracker_config(scene.mocap), inputs.work_cameras)
     images, obs = frame_observations(inputs, frame)
     try:
-        skel, body, pose, report = auto_initialise(inputs.cameras, obs, model=model, images=images,
+        skel, body, pose, report = auto_initialise(inputs.work_cameras, obs, model=model, images=images,
                                                    config=config)
     except MocapInputError as e:
         raise MocapInputError(f"frame {frame}: {e}") from e

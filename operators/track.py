@@ -40,7 +40,8 @@ from ..blender import footage as bfootage
 from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
 from ..core.joints import TRC_JOINTS
-from ..core.pipeline import TakeResult, background_models, observe
+from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, observe, scaled_sources,
+                             with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource
 from .import_rig import rig_objects
@@ -79,6 +80,12 @@ class TakeInputs:
     counts: list                  #: footage frame counts (0: unknown)
     plates: list                  #: plate paths or None
     scene_start: int
+    work_actor_px: int = WORK_ACTOR_PX   #: working resolution (core.pipeline.working_rig; 0: full)
+
+    @property
+    def work_cameras(self):
+        """The cameras at the working resolution (what the features and the fit see)."""
+        return working_cameras(self.cameras, self.work_actor_px)[0]
 
     def video_index(self, ci, scene_frame):
         return int(scene_frame) - self.scene_start + int(self.offsets[ci])
@@ -90,7 +97,8 @@ class TakeInputs:
         return range(lo, hi + 1)
 
     def open(self):
-        """(sources, plates) FrameSources; the caller closes them."""
+        """(sources, plates) FrameSources at the working resolution (frames of larger
+        footage resized on reading); the caller closes them."""
         sources, plates = [], []
         try:
             for cam, p in zip(self.cameras, self.paths):
@@ -111,7 +119,7 @@ class TakeInputs:
             for s in sources + [q for q in plates if q is not None]:
                 s.close()
             raise
-        return sources, plates
+        return scaled_sources(*working_cameras(self.cameras, self.work_actor_px), sources, plates)
 
     def read_images(self, sources, scene_frame):
         imgs = []
@@ -143,7 +151,8 @@ def read_inputs(scene):
         offsets.append(int(obj.mocap.frame_offset))
         counts.append(int(obj.mocap.footage_frames) or int(scene.mocap.footage_frames))
         plates.append(plate_path(obj, p))
-    return TakeInputs(cams, paths, offsets, counts, plates, int(scene.frame_start))
+    return TakeInputs(cams, paths, offsets, counts, plates, int(scene.frame_start),
+                      int(scene.mocap.work_actor_px))
 
 
 def _backgrounds(inputs, sources, plates):
@@ -159,7 +168,7 @@ def frame_observations(inputs, scene_frame):
     try:
         bgs = _backgrounds(inputs, sources, plates)
         images = inputs.read_images(sources, scene_frame)
-        return images, observe(images, inputs.cameras, bgs)
+        return images, observe(images, inputs.work_cameras, bgs)
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()
@@ -169,7 +178,7 @@ def fit_frame(inputs, scene_frame, skel, body, pose0, config=None):
     """Hierarchical image fit (``Tracker.initialise``) of ``pose0`` on one scene frame.
     Returns the tracker's FrameResult.  Pure numpy / OpenCV (no bpy)."""
     _, obs = frame_observations(inputs, scene_frame)
-    return Tracker(skel, body, config or TrackerConfig()).initialise(obs, pose0)
+    return Tracker(skel, body, with_pixel_scale(config, inputs.work_cameras)).initialise(obs, pose0)
 
 
 def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None):
@@ -177,19 +186,20 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
     (15, 3))`` like ``core.pipeline.track_frames``; ``state`` is the same
     ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
     ``cancel`` (a ``threading.Event``) is checked before each frame.  No bpy."""
-    cfg = config or TrackerConfig()
+    cfg = with_pixel_scale(config, inputs.work_cameras)
     state = TakeResult(skel=skel, body=body, config=cfg)
     sources, plates = inputs.open()
     try:
         bgs = _backgrounds(inputs, sources, plates)
         tracker = Tracker(skel, body, cfg)
+        cams = inputs.work_cameras
         with ThreadPoolExecutor(max_workers=min(2, len(inputs.cameras))) as pool:
             for n, f in enumerate(scene_frames):
                 if cancel is not None and cancel.is_set():
                     return
                 t0 = time.perf_counter()
                 images = inputs.read_images(sources, f)
-                obs = observe(images, inputs.cameras, bgs, pool)
+                obs = observe(images, cams, bgs, pool)
                 if n == 0:
                     res = tracker.initialise(obs, pose0, images=images)
                     state.body = tracker.body      # cones sized to the silhouettes (if configured)

@@ -220,6 +220,7 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
         m = _settings(scene)
         if m is not None:
             layout.prop(m, "frame_range_source")
+            layout.prop(m, "work_actor_px")
             col = layout.column(heading="Robustness", align=True)
             col.prop(m, "use_collisions")
             col.prop(m, "use_oriented_edges")

@@ -151,6 +151,20 @@ def test_poll_messages(scene, take):
     inputs = read_inputs(scene)
     assert list(scene_frames_to_track(scene, inputs)) == [scene.frame_start, scene.frame_start + 1,
                                                           scene.frame_start + 2]
+    # the working resolution follows the scene setting: the frames read are the working size
+    assert inputs.work_cameras[0].size == inputs.cameras[0].size
+    scene.mocap.work_actor_px = 60
+    try:
+        small = read_inputs(scene)
+        sources, plates = small.open()
+        try:
+            w, h = small.work_cameras[0].size
+            assert w < inputs.cameras[0].size[0] and sources[0].read(0).shape[:2] == (h, w)
+        finally:
+            for x in sources + [p for p in plates if p is not None]:
+                x.close()
+    finally:
+        scene.mocap.work_actor_px = 400
     with pytest.raises(Exception, match="no footage"):
         scene_frames_to_track(scene, inputs, scene.frame_start, scene.frame_start + 3)
 
@@ -204,7 +218,7 @@ def test_track_panel_switches_reach_the_tracker(ready):
                                    type("Ctx", (), {"scene": scene})())
         drawn = {n for k, n in log if k == "prop"}
         assert {"use_collisions", "use_oriented_edges", "use_particle_filters", "use_sizing",
-                "use_limb_flips", "use_straighten", "use_reinit"} <= drawn
+                "use_limb_flips", "use_straighten", "use_reinit", "work_actor_px"} <= drawn
     finally:
         m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = True, False, False, True
         m.use_limb_flips = m.use_straighten = m.use_reinit = True

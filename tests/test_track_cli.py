@@ -56,6 +56,9 @@ def test_track_writes_every_output(tracked):
     assert ext["particle_filters"]["coupled_fraction"] == {}
     assert ext["mirror_hypotheses"]["dofs"] and ext["reinitialisation"]["after_lost_frames"] == 3
     assert ext["folded_arm_hypotheses"]["dofs"] and ext["folded_arm_hypotheses"]["min_deg"] == 30.0
+    # the studio framing (actor under 400 px) is tracked at full resolution
+    assert rep["working_resolution"] == [[800, 600]] * 4
+    assert all(200 < h < 400 for h in rep["actor_height_px"]), rep["actor_height_px"]
     trc = read_trc(str(tracked / "take.trc"))
     assert trc["names"] == list(TRC_JOINTS)
     assert list(trc["frames"]) == [1, 2, 3]
@@ -89,6 +92,11 @@ def test_track_is_accurate_on_the_first_frames(tracked):
     gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:3]
     s = evaluate.summary(est, gt)
     assert s["mpjpe_mm"] < 60.0, s
+
+
+def test_negative_working_actor_height_is_refused(tmp_path):
+    r = cli(*track_args(tmp_path / "out", extra=("--work-actor-px", "-5")))
+    assert r.returncode != 0 and "--work-actor-px -5" in r.stderr and not (tmp_path / "out").exists()
 
 
 def test_missing_video_names_the_file_and_writes_nothing(tmp_path):
