@@ -230,17 +230,18 @@ def actor_heights_px(cameras, height_m=ACTOR_HEIGHT_M):
 
 
 def pixel_scale(cameras, tuned=TUNED_ACTOR_PX):
-    """Factor for the tracker's pixel tolerances (``TrackerConfig.pixel_scale``): 1 when
-    the actor's median projected height over the cameras (:func:`actor_heights_px`) lies
-    within ``tuned``, else that height over the nearest end of it.  At 1600x1200 (actor
-    about 710 px) the unscaled thresholds flagged every frame of the kick lost, and the
-    recovery that then ran on every frame made it 3.0 s per frame instead of 2.0."""
+    """Factor for the tracker's pixel tolerances (``TrackerConfig.pixel_scale``): the
+    actor's median projected height over the cameras (:func:`actor_heights_px`) over the
+    top of ``tuned`` when he is taller, else 1.  At 1600x1200 (actor about 710 px) the
+    unscaled thresholds flagged every frame of the kick lost, and the recovery that then
+    ran on every frame made it 3.0 s per frame instead of 2.0.  Smaller actors keep the
+    tolerances (never measured below the tuned range: edge noise does not shrink with
+    the image)."""
     h = [v for v in actor_heights_px(cameras) if v is not None]
     if not h:
         return 1.0
     m = float(np.median(h))
-    lo, hi = tuned
-    return m / hi if m > hi else (m / lo if m < lo else 1.0)
+    return max(1.0, m / tuned[1])
 
 
 def with_pixel_scale(config, cameras):

@@ -171,7 +171,7 @@ class TrackerConfig:
     lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
     #: multiplies ``near_px``, ``lost_residual_px`` (and the automatic start's refusal
     #: threshold): they were set where the actor is 230-410 px tall; None = 1 (the pipeline
-    #: entry points set it from the cameras, core.pipeline.pixel_scale)
+    #: entry points set it from the cameras for larger actors, core.pipeline.pixel_scale)
     pixel_scale: float = None
     seed: int = 0
     collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)

@@ -54,8 +54,8 @@ def test_pixel_scale_follows_the_actor_outside_the_tuned_range():
     big = _ring(fx=1600.0)
     h = float(np.median(actor_heights_px(big)))
     assert abs(pixel_scale(big) - h / TUNED_ACTOR_PX[1]) < 1e-12 and pixel_scale(big) > 1.5
-    small = _ring(fx=300.0)
-    assert pixel_scale(small) < 1.0
+    small = _ring(fx=300.0)                            # smaller than tuned: kept
+    assert max(actor_heights_px(small)) < 200 and pixel_scale(small) == 1.0
     h0 = float(np.median(actor_heights_px(cams)))
     assert abs(pixel_scale([c.scaled(2.0) for c in cams]) - 2 * h0 / TUNED_ACTOR_PX[1]) < 0.01
 
