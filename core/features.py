@@ -196,35 +196,32 @@ class BackgroundModel:
             d2 = ((X - mu[0][:, None]) ** 2).sum(-1)
             var[0] = np.maximum(d2.mean(1) / 3.0, floor2)
             return mu, var, wt
-        # channel planes (P,T): products with (K,P) means broadcast without einsum's
-        # slow 3-long inner loop or a (K,P,T,3) difference array
+        # per-channel differences: the same arithmetic as summing a (K,P,T,3) array of
+        # squared differences over its last axis (bit for bit), without building it
         Xc = [np.ascontiguousarray(X[..., c]) for c in range(3)]
-        XX = Xc[0] * Xc[0] + Xc[1] * Xc[1] + Xc[2] * Xc[2]
 
         def sqdist(mu):
-            """(K,P,T) |x - mu|^2 = |x|^2 - 2 x.mu + |mu|^2, clipped at 0."""
-            d2 = Xc[0][None] * mu[:, :, 0, None]
-            d2 += Xc[1][None] * mu[:, :, 1, None]
-            d2 += Xc[2][None] * mu[:, :, 2, None]
-            d2 *= -2.0
-            d2 += XX[None]
-            d2 += (mu * mu).sum(-1)[..., None]
-            return np.maximum(d2, 0.0, out=d2)
+            """(K,P,T) |x - mu|^2."""
+            d2 = Xc[0][None] - mu[:, :, 0, None]
+            d2 *= d2
+            for c in (1, 2):
+                e = Xc[c][None] - mu[:, :, c, None]
+                e *= e
+                d2 += e
+            return d2
 
         for _ in range(self.n_iter):
             d2 = sqdist(mu)
-            logr = d2 / (-2.0 * var[..., None])
-            logr += (np.log(wt) - 1.5 * np.log(var))[..., None]
+            logr = (np.log(wt)[..., None] - 1.5 * np.log(var)[..., None]
+                    - d2 / (2.0 * var[..., None]))
             logr -= logr.max(0, keepdims=True)
-            r = np.exp(logr, out=logr)
+            r = np.exp(logr)
             r /= r.sum(0, keepdims=True)
             nk = r.sum(2) + 1e-6                                     # (K,P)
             wt = (nk / T).astype(np.float32)
-            mu = np.stack([(r * Xc[c][None]).sum(2) for c in range(3)], axis=-1)
-            mu = (mu / nk[..., None]).astype(np.float32)
+            mu = (np.einsum("kpt,ptc->kpc", r, X) / nk[..., None]).astype(np.float32)
             d2 = sqdist(mu)
-            d2 *= r
-            var = np.maximum(d2.sum(2) / (3.0 * nk), floor2).astype(np.float32)
+            var = np.maximum((r * d2).sum(2) / (3.0 * nk), floor2).astype(np.float32)
             wt = np.maximum(wt, 1e-3)
             wt /= wt.sum(0, keepdims=True)
         return mu, var, wt
