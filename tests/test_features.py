@@ -196,7 +196,7 @@ def test_background_mixture_two_modes():
 
 
 def _em_reference(X, K, floor2, n_iter):
-    """The per-pixel EM written plainly, with (K, P, T, 3) differences."""
+    """The per-pixel EM written plainly, with (K, P, T, 3) arrays of differences."""
     P, T, _ = X.shape
     med = np.median(X, axis=1)
     mu = [med]
@@ -205,27 +205,29 @@ def _em_reference(X, K, floor2, n_iter):
         c = X[np.arange(P), np.argmax(dmin, axis=1)]
         mu.append(c)
         dmin = np.minimum(dmin, ((X - c[:, None]) ** 2).sum(-1))
-    mu = np.stack(mu).astype(np.float64)
-    var = np.full((K, P), floor2)
-    wt = np.full((K, P), 1.0 / K)
+    mu = np.stack(mu)
+    var = np.full((K, P), floor2, np.float32)
+    wt = np.full((K, P), 1.0 / K, np.float32)
     for _ in range(n_iter):
         d2 = ((X[None] - mu[:, :, None]) ** 2).sum(-1)
         logr = np.log(wt)[..., None] - 1.5 * np.log(var)[..., None] - d2 / (2.0 * var[..., None])
-        r = np.exp(logr - logr.max(0, keepdims=True))
+        logr -= logr.max(0, keepdims=True)
+        r = np.exp(logr)
         r /= r.sum(0, keepdims=True)
         nk = r.sum(2) + 1e-6
-        wt = nk / T
-        mu = np.einsum("kpt,ptc->kpc", r, X) / nk[..., None]
+        wt = (nk / T).astype(np.float32)
+        mu = (np.einsum("kpt,ptc->kpc", r, X) / nk[..., None]).astype(np.float32)
         d2 = ((X[None] - mu[:, :, None]) ** 2).sum(-1)
-        var = np.maximum((r * d2).sum(2) / (3.0 * nk), floor2)
+        var = np.maximum((r * d2).sum(2) / (3.0 * nk), floor2).astype(np.float32)
         wt = np.maximum(wt, 1e-3)
         wt /= wt.sum(0, keepdims=True)
     return mu, var, wt
 
 
 def test_background_em_matches_the_plain_formulation():
-    """The EM's expanded squared distances (no (K, P, T, 3) array) give the plain
-    formulation's means, variances and weights (seeded plates: two colour modes, noise)."""
+    """The EM's per-channel squared differences (no (K, P, T, 3) array) give the plain
+    formulation's means, variances and weights bit for bit (seeded plates: two colour
+    modes, noise), so the models and every figure measured with them are unchanged."""
     rng = np.random.default_rng(3)
     P, T = 500, 9
     base = rng.uniform(20, 235, (P, 1, 3))
@@ -234,11 +236,8 @@ def test_background_em_matches_the_plain_formulation():
     X = np.clip(X, 0, 255).astype(np.float32)
     for K in (2, 3):                 # (K = 1 has no EM: median and spread)
         bg = F.BackgroundModel(n_components=K)
-        m, v, w = bg._em(X, K, 16.0)
-        mr, vr, wr = _em_reference(X.astype(np.float64), K, 16.0, bg.n_iter)
-        np.testing.assert_allclose(m, mr, atol=0.02)
-        np.testing.assert_allclose(v, vr, rtol=2e-3, atol=0.02)
-        np.testing.assert_allclose(w, wr, atol=1e-3)
+        for got, want in zip(bg._em(X, K, 16.0), _em_reference(X, K, 16.0, bg.n_iter)):
+            np.testing.assert_array_equal(got, want)
 
 
 def test_background_transient_object_on_plate_is_not_background():
