@@ -595,11 +595,13 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
             report["auto_init"] = rep
         rep["seconds_with_refinement"] = time.perf_counter() - t0
     # track the take from its first frame with the refined, frozen model (the first frame
-    # is re-fitted hierarchically from the auto-initialised pose)
+    # is re-fitted hierarchically from the auto-initialised pose); cameras, footage and
+    # backgrounds are already at the working resolution: scaling them again would round
+    # a camera's size by a pixel away from its background model
     init_seconds = rep["seconds_with_refinement"]
     for n, (state, fi, res, J) in enumerate(track_frames(cameras, sources, frames, plates=plates, model=model,
                                                          config=cfg, skel=skel, body=body, pose0=pose0,
-                                                         bgs=bgs, work_actor_px=work_actor_px)):
+                                                         bgs=bgs, work_actor_px=0)):
         if n == 0:      # the first frame carries the initialisation's cost
             res.seconds += init_seconds
             state.seconds[0] = res.seconds

@@ -160,3 +160,24 @@ def test_hull_floor_ignores_stray_voxels_under_the_feet():
     assert ai.hull_floor(np.r_[stray, feet, body], v) == pytest.approx(0.0)
     thin = np.full(30, -0.045)                                    # a real layer (30%) counts
     assert ai.hull_floor(np.r_[thin, feet, body], v) == pytest.approx(-0.06)
+
+
+def test_auto_track_at_a_working_resolution():
+    """``--init auto`` with a working resolution: the cameras, footage and backgrounds are
+    resized once (resizing the already-resized cameras again rounded one a pixel narrower
+    than its background model, and the take failed on its first frame)."""
+    from test_operators_body import cached_take
+    from markerless_mocap.core.pipeline import working_cameras
+    d = cached_take(**AUTO_TAKE)
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    src = open_footage([os.path.join(d, "videos", f"{c.name}.mp4") for c in cams], cams)
+    plates = [FrameSource(os.path.join(d, "plates", f"{c.name}.mp4")) for c in cams]
+    try:
+        work, _ = working_cameras(cams, 100)
+        # this size is one where a second pass changes a camera's size
+        assert [c.size for c in working_cameras(work, 100)[0]] != [c.size for c in work]
+        out = list(ai.auto_track_frames(cams, src, range(2), plates=plates, work_actor_px=100))
+        assert len(out) == 2 and out[-1][0].lost == []
+    finally:
+        for s in src + plates:
+            s.close()
