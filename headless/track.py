@@ -17,7 +17,8 @@ import time
 
 from ..core.calib_io import load_calibration
 from ..core.errors import FootageError, MocapInputError
-from ..core.pipeline import WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames, working_cameras, write_take_outputs
+from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames,
+                             working_cameras, write_take_outputs)
 from ..core.tracker import config_from_switches
 from ..core.video import open_footage, parse_frame_range
 

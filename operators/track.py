@@ -186,13 +186,13 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
     (15, 3))`` like ``core.pipeline.track_frames``; ``state`` is the same
     ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
     ``cancel`` (a ``threading.Event``) is checked before each frame.  No bpy."""
-    cfg = with_pixel_scale(config, inputs.work_cameras)
+    cams = inputs.work_cameras
+    cfg = with_pixel_scale(config, cams)
     state = TakeResult(skel=skel, body=body, config=cfg)
     sources, plates = inputs.open()
     try:
         bgs = _backgrounds(inputs, sources, plates)
         tracker = Tracker(skel, body, cfg)
-        cams = inputs.work_cameras
         with ThreadPoolExecutor(max_workers=min(2, len(inputs.cameras))) as pool:
             for n, f in enumerate(scene_frames):
                 if cancel is not None and cancel.is_set():
