@@ -26,6 +26,7 @@ silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.m
 initialisation instead of joint centres (same yield contract).
 :func:`reinitialise` recovers a lost track with the same machinery.
 """
+import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -391,8 +392,13 @@ def legs_to_floor(tracker, obs, pose, floor, iters=3, tol=0.005, max_change=0.25
 
 # ============================================================================ the entry points
 
+#: refuse a given body model whose stature differs from the visual hull's by more than this
+#: fraction (a 1.75 m model on a 1.55 m actor is 13% off): most likely another actor's model
+MAX_MODEL_HEIGHT_MISMATCH = 0.10
+
+
 def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
-                    size=True, lengths=False, floor_contact=True):
+                    size=True, lengths=False, floor_contact=True, actor_model=None):
     """Find, orient, pose and size the actor from one frame.
 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
@@ -401,6 +407,11 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
         by default: on studio takes it traded thigh against shin by +-4 cm (knee position
         barely observable from contours of straight legs), whereas the hull-scaled generic
         proportions stayed within 3 cm.
+    actor_model : optional ``(Skeleton, Body)`` of this actor, sized before (a body model
+        file, :func:`core.sizing.load_body_model`): it is found, oriented and posed as it
+        is -- no cone sizing, no length change (``size``, ``lengths``, ``floor_contact``
+        and ``model`` are ignored).  Refused (MocapInputError) when its stature and the
+        visual hull's height differ by more than ``MAX_MODEL_HEIGHT_MISMATCH``.
     Returns (skel, body, pose, report dict); ``report["alternative"]`` holds the best
     pose facing a clearly different way (refitted with the sized model), or None -- a
     Pose, pop it before serialising the report.  Raises MocapInputError when it cannot
@@ -412,8 +423,19 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     if hull["height"] < 0.8 or hull["height"] > 2.6:
         raise MocapInputError(f"automatic initialisation: the visual hull is {hull['height']:.2f} m tall "
                               f"(expected a standing actor, 0.8-2.6 m): check silhouettes and calibration")
-    skel = sk.Skeleton.generic(hull["height"])
-    body = bd.make_body(skel, model)
+    if actor_model is not None:
+        skel, body = actor_model
+        body = body.copy()
+        model_h = bd.stature(skel)
+        mismatch = hull["height"] / model_h - 1.0
+        if abs(mismatch) > MAX_MODEL_HEIGHT_MISMATCH:
+            raise MocapInputError(f"automatic initialisation: the body model is {model_h:.2f} m tall, the actor "
+                                  f"in the images {hull['height']:.2f} m ({100 * mismatch:+.0f}%): is it this "
+                                  f"actor's model?  Start without it to size a new one")
+        size = lengths = floor_contact = False
+    else:
+        skel = sk.Skeleton.generic(hull["height"])
+        body = bd.make_body(skel, model)
     tracker = Tracker(skel, body, cfg)
     tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
     yaws = np.arange(n_yaws) * (2 * np.pi / n_yaws)
@@ -424,12 +446,15 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     report = {"hull_height_m": hull["height"], "hull_floor_m": hull["floor"],
               "hull_voxels": hull["n_voxels"], "root_xy": [float(v) for v in hull["root_xy"]],
               "yaw_deg": float(np.degrees(best[4])),
+              "body_model": "given" if actor_model is not None else "sized",
               "orientation_scores": [{"yaw_deg": float(np.degrees(c[4])), "score": float(c[0]),
                                       "residual_px": float(c[1]), "coverage": float(c[3])} for c in res]}
     # margin against the best fit facing a clearly different way (> 60 deg): neighbouring
     # start yaws converge to the same basin and say nothing about the ambiguity
     h0 = heading(pose)
     other = [c for c in res[1:] if abs(_wrap(heading(c[-1]) - h0)) > np.radians(60)]
+    if actor_model is not None:
+        report["model_height_m"] = bd.stature(skel)
     report["score_margin"] = float(best[0] - other[0][0]) if other else None
     report["runner_up_yaw_deg"] = float(np.degrees(heading(other[0][-1]))) if other else None
     if size:
@@ -514,7 +539,7 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
 
 def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
                       refine_frames=16, keep_frames=4, refine_lengths=False, length_prior=0.3,
-                      work_actor_px=None):
+                      work_actor_px=None, actor_model=None):
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
     The first ``refine_frames`` frames are tracked once with the single-frame model, from
@@ -527,12 +552,17 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     take is tracked from its first frame with the refined, frozen model.  Yields ``(state, frame_index, FrameResult, joints (15, 3))``
     as track_frames does; ``report`` (a dict, if given) receives the initialisation
     report under ``"auto_init"``.  ``work_actor_px``: as track_frames' (None: its default).
+    ``actor_model``: ``(Skeleton, Body)`` sized on an earlier take of this actor (a body
+    model file): found, oriented and posed as it is, never re-sized (the facing check
+    still runs; :func:`auto_initialise`).
     """
     from .pipeline import (WORK_ACTOR_PX, background_models, observe, track_frames, with_pixel_scale,
                            working_rig)
     work_actor_px = WORK_ACTOR_PX if work_actor_px is None else work_actor_px
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
     cfg = with_pixel_scale(config, cameras)
+    if actor_model is not None:        # the model is this actor's already: the cones stay as sized
+        cfg = dataclasses.replace(cfg, size_from_silhouettes=False)
     frames = list(frames)
     if not frames:
         raise MocapInputError("automatic initialisation: empty frame range")
@@ -545,7 +575,8 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
         t0 = time.perf_counter()
         images, obs = load(frames[0])
         try:
-            skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg)
+            skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg,
+                                                     actor_model=actor_model)
         except MocapInputError as e:
             raise MocapInputError(f"frame {frames[0]}: {e}") from e
         alt = rep.pop("alternative", None)
@@ -583,10 +614,13 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
             if h == 1:
                 rep["yaw_deg"] = float(np.degrees(heading(alt)))
             tracker = trackers[h]
-            poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=refine_lengths,
-                                 prior=length_prior)
-            pose0 = poses[0]
-            rep["refined_over_frames"] = [int(frames[i]) for i in sel]
+            if actor_model is None:
+                poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=refine_lengths,
+                                     prior=length_prior)
+                pose0 = poses[0]
+                rep["refined_over_frames"] = [int(frames[i]) for i in sel]
+            else:
+                pose0 = kept_pose[h][0]
             del kept_obs, kept_img
         else:
             tracker = trackers[0]

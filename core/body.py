@@ -108,6 +108,12 @@ class Body:
                    np.asarray(d["b"], float), (taper - 1) / h, h)
 
 
+def stature(skel):
+    """Standing height (m) of ``skel`` in the rest pose: sole to the top of the head."""
+    return float(skel.rest_origins[sk.SEG["head"]][2] - skel.rest_origins[sk.SEG["l_foot"]][2]
+                 + skel.lengths["head"] + skel.lengths["ankle_height"])
+
+
 def make_body(skel, model=17, girth=1.0):
     """Cones for ``skel`` (a :class:`skeleton.Skeleton`).
 
@@ -117,9 +123,7 @@ def make_body(skel, model=17, girth=1.0):
     if model not in MODELS:
         raise ValueError(f"body model must be 17 or 24, got {model!r}")
     prims = MODELS[model]
-    height = (skel.rest_origins[sk.SEG["head"]][2] - skel.rest_origins[sk.SEG["l_foot"]][2]
-              + skel.lengths["head"] + skel.lengths["ankle_height"])
-    s = height / 1.75 * girth
+    s = stature(skel) / 1.75 * girth
     names, seg, off, a, b, k, h = [], [], [], [], [], [], []
     for name, segname, z0, z1, (dx, dy), aa, bb, taper, mode in prims:
         si = sk.SEG[segname]

@@ -22,6 +22,7 @@ from .errors import MocapInputError
 from .features import BackgroundModel, compute_features
 from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
+from .sizing import save_body_model
 from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints
 from .trc import write_trc
 
@@ -390,8 +391,13 @@ def bvh_arrays(skel, poses):
     return hanim_from_world(names, parents, X, W, X0, W0, end_sites=ends)
 
 
+#: the sized model of a tracked take, for the next takes of the same actor (``--body-model``)
+BODY_MODEL_FILE = "body_model.json"
+
+
 def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=None, frame_offset=0):
-    """Write take.trc, take.bvh and report.json into ``out_dir`` (each atomically)."""
+    """Write take.trc, take.bvh, report.json and the actor's body model (``BODY_MODEL_FILE``,
+    :func:`core.sizing.save_body_model`) into ``out_dir`` (each atomically)."""
     os.makedirs(out_dir, exist_ok=True)
     J = np.array(state.joints)
     write_trc(os.path.join(out_dir, "take.trc"), TRC_JOINTS, J, fps=fps, first_frame=1)
@@ -422,5 +428,8 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
     }
     if extra_report:
         report.update(extra_report)
+    save_body_model(os.path.join(out_dir, BODY_MODEL_FILE), state.skel, state.body,
+                    extra={"frames": report["frame_indices"][:1] + report["frame_indices"][-1:],
+                           "cameras": report["cameras"]})
     atomic_write_text(os.path.join(out_dir, "report.json"), json.dumps(report, indent=1))
     return report

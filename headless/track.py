@@ -1,7 +1,13 @@
 """Track a take headless and write take.blend, take.bvh, take.trc and report.json.
 
 ``cli.py track --calib FILE --video PATH [--video PATH ...] [--plate PATH ...]
-[--frames A:B] [--init-joints FILE | --init auto] [--model 17|24] --out DIR``
+[--frames A:B] [--init-joints FILE | --init auto] [--body-model FILE] [--model 17|24] --out DIR``
+
+DIR also receives ``body_model.json``, the actor's sized model: give it as
+``--body-model`` to the next takes of the same actor, and they start with his lengths and
+cones instead of sizing a generic model again (with ``--init auto`` the model is only
+found, oriented and posed; with ``--init-joints`` the pose is fitted to the joints with
+the model's lengths).
 
 Videos (and plates) are in the order of the cameras in the calibration file, or given
 as ``NAME=PATH`` with the camera's name.  Frames are 0-based video frame indices,
@@ -9,6 +15,7 @@ as ``NAME=PATH`` with the camera's name.  Frames are 0-based video frame indices
 written into a temporary folder and moved into DIR at the end, so a failure leaves no
 half-written output (and an existing DIR's other files untouched).
 """
+import dataclasses
 import os
 import shutil
 import sys
@@ -19,6 +26,7 @@ from ..core.calib_io import load_calibration
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames,
                              working_cameras, write_take_outputs)
+from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
 from ..core.video import open_footage, parse_frame_range
 
@@ -38,6 +46,9 @@ def add_arguments(p):
     g.add_argument("--init-joints", metavar="FILE", help='JSON {"frame": 0, "units": "m", "joints": {...}}')
     g.add_argument("--init", choices=("auto",), help="automatic initialisation")
     p.add_argument("--model", type=int, choices=(17, 24), default=17, help="body model (primitives)")
+    p.add_argument("--body-model", metavar="FILE", default=None,
+                   help="this actor's sized model (body_model.json of an earlier take): its segment "
+                        "lengths and cones are used as they are (--model and silhouette sizing do not apply)")
     p.add_argument("--units", choices=("auto", "m", "mm"), default="auto")
     p.add_argument("--no-blend", action="store_true", help="skip writing take.blend")
     p.add_argument("--oriented-edges", action="store_true",
@@ -125,14 +136,21 @@ def run(args):
     work_cams = working_cameras(cameras, work)[0]
     init_report = {"working_resolution": [list(c.size) for c in work_cams],
                    "actor_height_px": actor_heights_px(cameras), "pixel_scale": pixel_scale(work_cams)}
+    actor = None
+    config = _config(args)
+    if getattr(args, "body_model", None):
+        actor = load_body_model(args.body_model)
+        config = dataclasses.replace(config, size_from_silhouettes=False)
+        init_report["body_model_file"] = os.path.abspath(args.body_model)
     if args.init == "auto":
         from ..core.autoinit import auto_track_frames
         tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
-                                    config=_config(args), report=init_report, work_actor_px=work)
+                                    config=config, report=init_report, work_actor_px=work, actor_model=actor)
     else:
         _, joints = load_init_joints(args.init_joints, cameras)
+        skel, body = actor if actor is not None else (None, None)
         tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
-                               config=_config(args), work_actor_px=work)
+                               config=config, work_actor_px=work, skel=skel, body=body)
     fps = sources[0].fps or 30.0
 
     out = os.path.abspath(args.out)
@@ -164,6 +182,8 @@ def run(args):
             s.close()
     print(f"tracked {report['frames']} frames from {len(cameras)} cameras in {report['seconds_total']:.1f} s "
           f"({report['seconds_per_frame']:.2f} s/frame), lost: {report['lost'] or 'none'}")
-    names = ("take.bvh", "take.trc", "report.json") if args.no_blend else ("take.blend", "take.bvh", "take.trc", "report.json")
+    names = ("take.bvh", "take.trc", "report.json", "body_model.json")
+    if not args.no_blend:
+        names = ("take.blend",) + names
     print(f"wrote {', '.join(os.path.join(out, n) for n in names)}", file=sys.stdout)
     return 0

@@ -181,3 +181,50 @@ def test_auto_track_at_a_working_resolution():
     finally:
         for s in src + plates:
             s.close()
+
+
+def test_auto_start_with_the_actors_body_model(frame0):
+    """A body model sized on an earlier take of this actor is found, oriented and posed as it
+    is (its lengths and cones untouched, the whole take), and another actor's is refused."""
+    from markerless_mocap.core import body as bd
+    from markerless_mocap.core.tracker import fit_skeleton_to_joints
+    cams, images, obs, gt = frame0
+    skel = fit_skeleton_to_joints(dict(zip(TRC_JOINTS, gt)))
+    body = bd.make_body(skel, girth=1.15)
+    s2, b2, pose, rep = ai.auto_initialise(cams, obs, images=images, n_yaws=4, keep=1, actor_model=(skel, body))
+    assert s2.lengths == skel.lengths
+    for k in ("a", "b", "k", "h", "offset"):
+        assert np.array_equal(getattr(b2, k), getattr(body, k)), k
+    assert rep["body_model"] == "given" and rep["model_height_m"] == pytest.approx(bd.stature(skel))
+    assert _mpjpe(s2, pose, gt) < 0.05
+    # a model 20% taller is another actor's
+    tall = sk.Skeleton.from_lengths({k: 1.2 * v for k, v in skel.lengths.items()})
+    with pytest.raises(MocapInputError, match="is it this actor's model"):
+        ai.auto_initialise(cams, obs, n_yaws=4, keep=1, actor_model=(tall, bd.make_body(tall)))
+
+
+def test_auto_track_with_the_actors_body_model_never_resizes_it():
+    from test_operators_body import cached_take
+    from markerless_mocap.core import body as bd
+    from markerless_mocap.core.tracker import fit_skeleton_to_joints
+    d = cached_take(**AUTO_TAKE)
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    src = open_footage([os.path.join(d, "videos", f"{c.name}.mp4") for c in cams], cams)
+    plates = [FrameSource(os.path.join(d, "plates", f"{c.name}.mp4")) for c in cams]
+    gt = read_trc(os.path.join(d, "gt", "joints.trc"))["positions"]
+    skel = fit_skeleton_to_joints(dict(zip(TRC_JOINTS, gt[0])))
+    body = bd.make_body(skel, girth=1.15)
+    try:
+        rep = {}
+        out = list(ai.auto_track_frames(cams, src, range(3), plates=plates, actor_model=(skel, body),
+                                        report=rep))
+    finally:
+        for s in src + plates:
+            s.close()
+    state = out[-1][0]
+    assert state.skel.lengths == skel.lengths and np.array_equal(state.body.a, body.a)
+    assert rep["auto_init"]["body_model"] == "given" and "refined_over_frames" not in rep["auto_init"]
+    assert not state.config.size_from_silhouettes
+    ii = [TRC_JOINTS.index(n) for n in LIMB_JOINTS]
+    err = np.linalg.norm(np.array(state.joints)[:, ii] - gt[:3, ii], axis=2).mean()
+    assert err < 0.05, err

@@ -42,7 +42,7 @@ def tracked(tmp_path_factory):
 
 
 def test_track_writes_every_output(tracked):
-    for n in ("take.blend", "take.bvh", "take.trc", "report.json"):
+    for n in ("take.blend", "take.bvh", "take.trc", "report.json", "body_model.json"):
         assert (tracked / n).is_file(), n
     rep = json.loads((tracked / "report.json").read_text())
     for k in ("frames", "cameras", "resolution", "seconds_total", "seconds_per_frame", "residual_px", "lost"):
@@ -135,3 +135,34 @@ def test_wrong_video_count_and_unknown_camera(tmp_path):
             [f"{c}={os.path.join(TAKE, 'videos', c + '.mp4')}" for c in CAMS[1:]]
     r = cli(*track_args(tmp_path / "out", videos=named))
     assert r.returncode == 2 and "cam99" in r.stderr
+
+
+def test_the_body_model_of_a_take_starts_the_next_one(tracked, tmp_path):
+    """Every take writes the actor's sized model; ``--body-model`` starts another take with
+    its lengths and cones as they are (no re-sizing), and a wrong file is refused by name."""
+    from markerless_mocap.core.sizing import load_body_model
+    rep = json.loads((tracked / "report.json").read_text())
+    skel, body = load_body_model(str(tracked / "body_model.json"))
+    assert skel.lengths == pytest.approx(rep["segment_lengths_m"])
+    assert body.a.tolist() == pytest.approx(rep["body"]["a"]) and body.names == tuple(rep["body"]["names"])
+    # a model of another build: its lengths and cones must come through untouched
+    L = {k: v * 1.04 for k, v in skel.lengths.items()}
+    b = body.copy()
+    b.a, b.b = b.a * 1.1, b.b * 0.95
+    from markerless_mocap.core import skeleton as sk
+    from markerless_mocap.core.sizing import save_body_model
+    model = tmp_path / "actor.json"
+    save_body_model(str(model), sk.Skeleton.from_lengths(L), b)
+    out = tmp_path / "next"
+    r = cli(*track_args(out, frames="0:2", extra=("--body-model", str(model), "--no-blend")))
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep2 = json.loads((out / "report.json").read_text())
+    assert rep2["segment_lengths_m"] == pytest.approx(L)
+    assert rep2["body"]["a"] == pytest.approx(b.a.tolist()) and rep2["body"]["b"] == pytest.approx(b.b.tolist())
+    assert rep2["body_model_file"] == str(model)
+    assert not rep2["extensions"]["silhouette_sizing"]["on"]
+    assert (out / "body_model.json").is_file() and "body_model.json" in r.stdout
+    # not a body model: refused, naming the file, nothing written
+    r = cli(*track_args(tmp_path / "bad", frames="0:2", extra=("--body-model", str(tracked / "report.json"))))
+    assert r.returncode == 2 and "report.json" in r.stderr and "not a body model" in r.stderr
+    assert not (tmp_path / "bad").exists()
