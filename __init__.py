@@ -21,6 +21,7 @@ OPERATOR_NAMES = (
     "import_footage",
     "studio",
     "build_body",
+    "body_model",
     "initialise",
     "auto_init",
     "track",

@@ -10,6 +10,7 @@ What is stored where (all survive save / load):
                             ``armature.store_body`` (metres); editing these and running
                             ``mocap.update_cones`` rebuilds the meshes
 ``obj["mocap_init_*"]``     written by ``mocap.initialise``: frame, pose vector (44,), residual
+``obj["mocap_keep_sizes"]`` the cones are this actor's (loaded model, asset): not re-sized
 ==========================  =================================================================
 
 Pose read-back (:func:`read_pose`) is the exact inverse of ``armature.pose_channels``:
@@ -26,6 +27,10 @@ from ..core import body as bd
 from ..core import skeleton as sk
 from ..core.errors import MocapInputError
 from . import armature
+
+#: custom property of a body armature whose cones are this actor's (a loaded body model or an
+#: asset): Track and Automatic Start use them as they are, without sizing them again
+KEEP_SIZES = "mocap_keep_sizes"
 
 AXIS_COL = {"x": 0, "y": 2, "z": 1}      #: chain axis -> bone Euler 'YZX' channel
 AXIS_SIGN = {"x": 1.0, "y": -1.0, "z": 1.0}

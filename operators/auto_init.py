@@ -5,7 +5,8 @@ Reads the rig and footage of the scene (``operators.track.read_inputs``), comput
 frame's silhouettes and edges (``core.pipeline.observe``, background from each camera's
 plate if it has one, else learnt from the footage) and runs
 ``core.autoinit.auto_initialise``: visual hull, orientation search of a generic A-pose
-model, hierarchical fit, leg length from floor contact, cone sizing.  The result is a
+model, hierarchical fit, leg length from floor contact, cone sizing (or, with
+``use_body``, the scene's body model found, oriented and posed as it is).  The result is a
 new body armature (the scene's existing body is kept unless ``replace``), posed and keyed
 on the frame, stored as initialised for Track, with the start's confidence report on the
 armature (custom property ``mocap_auto_init``, JSON).  When it cannot start (no actor in
@@ -29,20 +30,29 @@ from ..core.pipeline import with_pixel_scale
 from .track import active_job, footage_ready, frame_observations, read_inputs, tracker_config
 
 
-def auto_start(scene, frame=None, replace=False):
+def auto_start(scene, frame=None, replace=False, use_body=False):
     """Run the automatic start on ``frame`` (default: the current frame) and build the body
-    armature from it.  Returns ``(object, report dict)``; raises MocapInputError /
-    FootageError (nothing changed) when it cannot start."""
+    armature from it.  ``use_body``: find, orient and pose the scene's body model (its
+    lengths and cones, e.g. a loaded body model) instead of sizing a generic one.  Returns
+    ``(object, report dict)``; raises MocapInputError / FootageError (nothing changed) when
+    it cannot start."""
     frame = scene.frame_current if frame is None else int(frame)
+    actor = None
+    if use_body:
+        mine = scene.mocap.body_object
+        if not body_io.is_body(mine):
+            raise MocapInputError("automatic start: Use Body Sizes needs a body armature (Load Body Model)")
+        skel0, body0, model0 = body_io.read_model(mine)
+        actor = (skel0, body0)
     inputs = read_inputs(scene)
     if frame not in inputs.valid_frames():
         raise MocapInputError(f"automatic start: frame {frame} has no footage in every camera")
-    model = int(scene.mocap.model_variant)
+    model = int(scene.mocap.model_variant) if actor is None else model0
     config = with_pixel_scale(tracker_config(scene.mocap), inputs.work_cameras)
     images, obs = frame_observations(inputs, frame)
     try:
         skel, body, pose, report = auto_initialise(inputs.work_cameras, obs, model=model, images=images,
-                                                   config=config)
+                                                   config=config, actor_model=actor)
     except MocapInputError as e:
         raise MocapInputError(f"frame {frame}: {e}") from e
     report.pop("alternative", None)
@@ -52,6 +62,8 @@ def auto_start(scene, frame=None, replace=False):
         armature.remove_armature(old)
     obj = armature.build_armature(scene, skel, body, name=name, replace=False)
     body_io.store_model(obj, skel, body, model)
+    if actor is not None:
+        obj[body_io.KEEP_SIZES] = True
     body_io.apply_pose(obj, skel, pose)
     body_io.key_current_pose(obj, frame)
     obj["mocap_init_frame"] = frame
@@ -74,6 +86,9 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
     replace: BoolProperty(name="Replace", default=False,
                           description="Replace the scene's body armature (else a new one is built "
                                       "and the old one kept)")
+    use_body: BoolProperty(name="Use Body Sizes", default=False,
+                           description="Find, orient and pose the scene's body as it is (this actor's "
+                                       "loaded body model) instead of sizing a generic model")
 
     @classmethod
     def poll(cls, context):
@@ -94,7 +109,7 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
         try:
             if context.mode != 'OBJECT':
                 bpy.ops.object.mode_set(mode='OBJECT')
-            obj, rep = auto_start(scene, replace=self.replace)
+            obj, rep = auto_start(scene, replace=self.replace, use_body=self.use_body)
         except MocapInputError as e:      # FootageError is one
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}

@@ -21,6 +21,7 @@ sizes, the artist's initialisation), so :func:`track_take` is the same loop (sam
 ``background_models`` / ``observe`` / ``Tracker`` / ``TakeResult``, same yield contract)
 starting from a given skeleton, body and pose.
 """
+import dataclasses
 import os
 import queue
 import threading
@@ -355,6 +356,8 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
     frames = scene_frames_to_track(scene, inputs, frame_start, frame_end)
     if config is None:
         config = tracker_config(scene.mocap)
+        if obj.get(body_io.KEEP_SIZES):      # this actor's model: its cones stay as they are
+            config = dataclasses.replace(config, size_from_silhouettes=False)
     return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config)
 
 

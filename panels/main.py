@@ -19,6 +19,9 @@ OP_IMPORT_RIG = "mocap.import_rig"
 OP_EXPORT_RIG = "mocap.export_rig"
 OP_IMPORT_FOOTAGE = "mocap.import_footage"
 OP_BUILD_BODY = "mocap.build_body"
+OP_LOAD_BODY_MODEL = "mocap.load_body_model"
+OP_SAVE_BODY_MODEL = "mocap.save_body_model"
+OP_MARK_BODY_ASSET = "mocap.mark_body_asset"
 OP_INITIALISE = "mocap.initialise"
 OP_AUTO_INIT = "mocap.auto_initialise"
 OP_TRACK = "mocap.track"
@@ -196,6 +199,16 @@ class MOCAP_PT_body(_MocapStepPanel, bpy.types.Panel):
         if m is not None:
             layout.prop(m, "model_variant")
         operator_button(layout, OP_BUILD_BODY, "Build Body", icon='ARMATURE_DATA')
+        row = layout.row(align=True)
+        operator_button(row, OP_LOAD_BODY_MODEL, "Load Model", icon='IMPORT')
+        operator_button(row, OP_SAVE_BODY_MODEL, "Save Model", icon='EXPORT')
+        operator_button(layout, OP_MARK_BODY_ASSET, "Mark as Asset", icon='ASSET_MANAGER')
+        obj = m.body_object if m is not None else None
+        if obj is not None and "mocap_lengths" in obj:
+            if "mocap_keep_sizes" in obj:
+                layout.prop(obj, '["mocap_keep_sizes"]', text="Keep Cone Sizes")
+            else:
+                layout.label(text="Cones sized on the first tracked frame", icon='INFO')
 
 
 class MOCAP_PT_initialise(_MocapStepPanel, bpy.types.Panel):
@@ -206,7 +219,12 @@ class MOCAP_PT_initialise(_MocapStepPanel, bpy.types.Panel):
         layout = self.layout
         _status_line(layout, *initialise_status(context.scene))
         operator_button(layout, OP_INITIALISE, "Initialise Pose", icon='POSE_HLT')
-        operator_button(layout, OP_AUTO_INIT, "Automatic Start", icon='AUTO')
+        op = operator_button(layout, OP_AUTO_INIT, "Automatic Start", icon='AUTO')
+        m = _settings(context.scene)
+        if op is not None and m is not None and m.body_object is not None and "mocap_lengths" in m.body_object:
+            op = operator_button(layout, OP_AUTO_INIT, "Automatic Start, This Body", icon='AUTO')
+            if op is not None:
+                op.use_body = True
 
 
 class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):

@@ -65,3 +65,33 @@ def test_refusal_changes_nothing(loaded):
     with pytest.raises(RuntimeError, match="frame 501 has no footage"):
         bpy.ops.mocap.auto_initialise()
     assert len(bpy.data.objects) == n_objects and not scene.mocap.initialised
+
+
+def test_automatic_start_with_this_body_keeps_its_sizes(loaded, take, tmp_path):
+    """Use Body Sizes: the scene's body (here loaded from this actor's model file) is found,
+    oriented and posed as it is; the new armature carries its lengths and cones."""
+    from markerless_mocap.blender import body_io
+    from markerless_mocap.core import body as bd
+    from markerless_mocap.core.joints import TRC_JOINTS
+    from markerless_mocap.core.sizing import save_body_model
+    from markerless_mocap.core.tracker import fit_skeleton_to_joints
+    from markerless_mocap.core.trc import read_trc
+    scene = loaded
+    scene.frame_set(scene.frame_start)
+    gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"][0]
+    skel = fit_skeleton_to_joints(dict(zip(TRC_JOINTS, gt)))
+    body = bd.make_body(skel, girth=1.15)
+    path = tmp_path / "actor.json"
+    save_body_model(str(path), skel, body)
+    assert bpy.ops.mocap.load_body_model(filepath=str(path)) == {'FINISHED'}
+    mine = scene.mocap.body_object
+    assert bpy.ops.mocap.auto_initialise(use_body=True) == {'FINISHED'}
+    obj = scene.mocap.body_object
+    assert obj is not mine and scene.mocap.initialised and obj.get(body_io.KEEP_SIZES)
+    s2, b2, _ = body_io.read_model(obj)
+    assert s2.lengths == pytest.approx(skel.lengths) and np.allclose(b2.a, body.a) and np.allclose(b2.b, body.b)
+    assert json.loads(obj["mocap_auto_init"])["body_model"] == "given"
+    # without a body there is nothing to use
+    scene.mocap.body_object = None
+    with pytest.raises(RuntimeError, match="Use Body Sizes needs a body armature"):
+        bpy.ops.mocap.auto_initialise(use_body=True)

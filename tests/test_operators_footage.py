@@ -207,7 +207,10 @@ class StubLayout:
         return type("OpProps", (), {})()
 
     def prop(self, data, name, **k):
-        assert name in data.bl_rna.properties, name
+        if name.startswith('["'):                    # a custom property
+            assert name[2:-2] in data.keys(), name
+        else:
+            assert name in data.bl_rna.properties, name
         self.log.append(("prop", name))
 
     def separator(self, **k):
