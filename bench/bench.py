@@ -127,6 +127,9 @@ def main(argv=None):
                          "at full resolution and resized so that the actor is 400 px tall")
     ap.add_argument("--auto", action="store_true",
                     help="--init auto on takes whose actor differs from the generic model")
+    ap.add_argument("--calibrate-frame", type=int, default=None, metavar="F",
+                    help="with --auto: also start each take automatically with the actor's body model, "
+                         "calibrated once from joints marked on frame F (the truth + 1 cm seeded noise)")
     a = ap.parse_args(argv)
     if a.ablation:
         return ablation(a)
@@ -240,12 +243,6 @@ def ensure_auto_take(cache, motion, height, girth, arm_scale, leg_scale, seed, r
     make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=seed,
               actor=ActorParams(height=height, girth=girth, arm_scale=arm_scale, leg_scale=leg_scale, seed=seed))
     return d
-    from markerless_mocap.studio.actor import ActorParams
-    from markerless_mocap.studio.take import make_take
-    print(f"rendering {d} ...", flush=True)
-    make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=3,
-              actor=ActorParams(height=height, girth=girth, seed=3))
-    return d
 
 
 def segment_lengths(J, names=None):
@@ -275,32 +272,52 @@ def auto(a):
         take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames)
         cams, src, plates, gt = open_take(take)
         rng = range(min(a.frames, src[0].frame_count))
-        rep = {}
-        t0 = time.perf_counter()
-        state = None
-        for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep):
-            pass
-        wall = time.perf_counter() - t0
-        est = np.array(state.joints)
-        s = evaluate.summary(est, gt[list(rng)], state.lost)
-        Lt, Le = segment_lengths(gt[list(rng)]), segment_lengths(est)
-        gen = bd.make_body(state.skel, 17)
-        ratio = state.body.a / gen.a
-        limbs = [i for i, n in enumerate(state.body.names) if n.split("_", 1)[-1] in
-                 ("upper_arm", "forearm", "thigh", "shin")] + [state.body.index(n) for n in ("abdomen", "thorax")]
-        s.update(motion=motion, height=height, girth=girth, arm_scale=arm, leg_scale=leg, wall_seconds=wall,
-                 length_error_cm={k: 100 * (Le[k] - Lt[k]) for k in Lt},
-                 girth_ratio_median=float(np.median(ratio[limbs])),
-                 confident=rep.get("auto_init", {}).get("confident"))
-        rows.append(s)
-        errs = ", ".join(f"{k} {v:+.1f}" for k, v in s["length_error_cm"].items())
-        print(f"{motion:5s} auto, actor {_actor(height, girth, arm, leg)}: MPJPE {s['mpjpe_mm']:.1f} mm, wrists/ankles "
-              f"{s['wrist_ankle_mm']:.1f} mm, lost {len(state.lost)}, lengths (cm) {errs}; limb/trunk cone "
-              f"girth {s['girth_ratio_median']:.2f} x generic (actor {girth}), confident {s['confident']}",
-              flush=True)
+        starts = [("auto", None)]
+        if a.calibrate_frame is not None:
+            starts.append((f"auto + body model marked on frame {a.calibrate_frame}",
+                           calibrate(cams, src, plates, gt, a.calibrate_frame)))
+        for label, actor in starts:
+            rep = {}
+            t0 = time.perf_counter()
+            state = None
+            for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep, actor_model=actor):
+                pass
+            wall = time.perf_counter() - t0
+            est = np.array(state.joints)
+            s = evaluate.summary(est, gt[list(rng)], state.lost)
+            Lt, Le = segment_lengths(gt[list(rng)]), segment_lengths(est)
+            gen = bd.make_body(state.skel, 17)
+            ratio = state.body.a / gen.a
+            limbs = [i for i, n in enumerate(state.body.names) if n.split("_", 1)[-1] in
+                     ("upper_arm", "forearm", "thigh", "shin")] + [state.body.index(n) for n in ("abdomen", "thorax")]
+            s.update(motion=motion, start=label, height=height, girth=girth, arm_scale=arm, leg_scale=leg,
+                     wall_seconds=wall, length_error_cm={k: 100 * (Le[k] - Lt[k]) for k in Lt},
+                     girth_ratio_median=float(np.median(ratio[limbs])),
+                     confident=rep.get("auto_init", {}).get("confident"))
+            rows.append(s)
+            errs = ", ".join(f"{k} {v:+.1f}" for k, v in s["length_error_cm"].items())
+            print(f"{motion:5s} {label}, actor {_actor(height, girth, arm, leg)}: MPJPE {s['mpjpe_mm']:.1f} mm, "
+                  f"wrists/ankles {s['wrist_ankle_mm']:.1f} mm, lost {len(state.lost)}, lengths (cm) {errs}; "
+                  f"limb/trunk cone girth {s['girth_ratio_median']:.2f} x generic (actor {girth}), "
+                  f"confident {s['confident']}", flush=True)
         for x in src + plates:
             x.close()
     return 0
+
+
+def calibrate(cams, src, plates, gt, frame, noise_m=0.01, seed=0):
+    """The actor's body model as a studio would make it once per actor: joints marked on one
+    frame (here the truth plus seeded Gaussian noise of ``noise_m`` per axis, about what
+    clicks triangulated from two or more views give), the skeleton fitted to them and the
+    cones sized to that frame's silhouettes.  Returns (Skeleton, Body)."""
+    from markerless_mocap.core.joints import TRC_JOINTS
+    from markerless_mocap.core.pipeline import track_frames
+    rng = np.random.default_rng(seed)
+    joints = {n: gt[frame, i] + rng.normal(0.0, noise_m, 3) for i, n in enumerate(TRC_JOINTS)}
+    state = None
+    for state, *_ in track_frames(cams, src, [frame], joints, plates=plates):
+        pass
+    return state.skel, state.body
 
 
 if __name__ == "__main__":

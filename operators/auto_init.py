@@ -27,6 +27,7 @@ from ..blender import body_io
 from ..core.autoinit import auto_initialise
 from ..core.errors import MocapInputError
 from ..core.pipeline import with_pixel_scale
+from .build_body import build_in_object_mode
 from .track import active_job, footage_ready, frame_observations, read_inputs, tracker_config
 
 
@@ -105,14 +106,11 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
 
     def execute(self, context):
         scene = context.scene
-        old = scene.mocap.body_object
-        try:
-            if context.mode != 'OBJECT':
-                bpy.ops.object.mode_set(mode='OBJECT')
-            obj, rep = auto_start(scene, replace=self.replace, use_body=self.use_body)
-        except MocapInputError as e:      # FootageError is one
-            self.report({'ERROR'}, str(e))
+        built, kept = build_in_object_mode(self, context, lambda: auto_start(
+            scene, replace=self.replace, use_body=self.use_body))
+        if built is None:
             return {'CANCELLED'}
+        obj, rep = built
         msg = (f"Automatic start on frame {scene.frame_current}: {obj.name}, {rep['hull_height_m']:.2f} m tall, "
                f"facing {rep['yaw_deg']:.0f} deg, {100 * rep['coverage']:.0f}% of the outline explained, "
                f"residual {rep['residual_px']:.1f} px")
@@ -120,9 +118,7 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
             msg += (" -- not confident" + (f": the model facing {rep['runner_up_yaw_deg']:.0f} deg scored "
                                           f"within {rep['score_margin']:.2f}" if rep["score_margin"] is not None
                                           else "") + "; check the pose before tracking")
-        if old is not None and not self.replace:
-            msg += f" ({old.name} kept)"
-        self.report({'INFO'} if rep["confident"] else {'WARNING'}, msg)
+        self.report({'INFO'} if rep["confident"] else {'WARNING'}, msg + kept)
         return {'FINISHED'}
 
 

@@ -29,6 +29,7 @@ from ..blender import body_io
 from ..core import body as bd
 from ..core.errors import MocapInputError
 from ..core.sizing import load_body_model, save_body_model
+from .build_body import build_in_object_mode
 from .track import active_job
 
 ASSET_TAG = "mocap body"
@@ -153,19 +154,12 @@ class MOCAP_OT_load_body_model(bpy.types.Operator, ImportHelper):
         return True
 
     def execute(self, context):
-        scene = context.scene
-        old = scene.mocap.body_object
-        try:
-            if context.mode != 'OBJECT':
-                bpy.ops.object.mode_set(mode='OBJECT')
-            obj = load_model_file(scene, bpy.path.abspath(self.filepath), replace=self.replace)
-        except MocapInputError as e:
-            self.report({'ERROR'}, str(e))
+        obj, kept = build_in_object_mode(self, context, lambda: load_model_file(
+            context.scene, bpy.path.abspath(self.filepath), replace=self.replace))
+        if obj is None:
             return {'CANCELLED'}
-        msg = f"Built {obj.name} from {self.filepath}: initialise its pose before tracking"
-        if old is not None and not self.replace:
-            msg += f" ({old.name} kept)"
-        self.report({'INFO'}, msg)
+        self.report({'INFO'}, f"Built {obj.name} from {self.filepath}: initialise its pose before "
+                              f"tracking{kept}")
         return {'FINISHED'}
 
 

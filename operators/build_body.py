@@ -90,6 +90,23 @@ def build_body(scene, model=None, height=1.75, proportions='AUTO', filepath="", 
     return obj, source
 
 
+def build_in_object_mode(op, context, build):
+    """The shared ``execute`` of the operators that build a new body armature (``op.replace``
+    says whether the scene's body is replaced): object mode, then ``build()``; a
+    MocapInputError is reported on ``op``.  Returns ``(build()'s result, note)`` -- note
+    says which body was kept, "" when none -- or ``(None, None)`` after an error."""
+    old = context.scene.mocap.body_object
+    try:
+        if context.mode != 'OBJECT':
+            bpy.ops.object.mode_set(mode='OBJECT')
+        result = build()
+    except MocapInputError as e:      # FootageError is one
+        op.report({'ERROR'}, str(e))
+        return None, None
+    return result, (f" ({old.name} kept: tick Replace to rebuild it instead)"
+                    if old is not None and not op.replace else "")
+
+
 class MOCAP_OT_build_body(bpy.types.Operator):
     """Build the cone-model armature of the actor (17 or 24 primitives)"""
 
@@ -115,19 +132,14 @@ class MOCAP_OT_build_body(bpy.types.Operator):
 
     def execute(self, context):
         scene = context.scene
-        old = scene.mocap.body_object
-        try:
-            if context.mode != 'OBJECT':
-                bpy.ops.object.mode_set(mode='OBJECT')
-            obj, source = build_body(scene, height=self.height, proportions=self.proportions,
-                                     filepath=self.filepath, replace=self.replace)
-        except MocapInputError as e:
-            self.report({'ERROR'}, str(e))
+        built, kept = build_in_object_mode(self, context, lambda: build_body(
+            scene, height=self.height, proportions=self.proportions, filepath=self.filepath,
+            replace=self.replace))
+        if built is None:
             return {'CANCELLED'}
-        msg = f"Built {obj.name}: {scene.mocap.model_variant} primitives, proportions from {source}"
-        if old is not None and not self.replace:
-            msg += f" ({old.name} kept: tick Replace to rebuild it instead)"
-        self.report({'INFO'}, msg)
+        obj, source = built
+        self.report({'INFO'}, f"Built {obj.name}: {scene.mocap.model_variant} primitives, proportions "
+                              f"from {source}{kept}")
         return {'FINISHED'}
 
 
