@@ -479,7 +479,7 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     report.update(score=float(sc), residual_px=float(med), near_fraction=float(frac), coverage=float(cov),
                   segment_lengths_m={k: float(v) for k, v in tracker.skel.lengths.items()},
                   seconds=time.perf_counter() - t0)
-    ps = cfg.pixel_scale or 1.0
+    ps = cfg.px
     report["confident"] = bool(cov >= 0.8 and med <= cfg.lost_residual_px * ps
                                and (report["score_margin"] or 0) > 0.05)
     if cov < MIN_COVERAGE or med > MAX_RESIDUAL_PX * ps:

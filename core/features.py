@@ -395,6 +395,10 @@ def _remove_small(mask, min_area, fill_holes=True, attach=0, min_attached=8, pro
 _K3 = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 
 
+#: OpenCV RNG seed set before every grabCut call (the silhouette is a function of the image)
+GRABCUT_SEED = 0
+
+
 def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
                half_res_above=60000, iterations=1, prob=None, attach=None, down=(0.0, 1.0)):
     """Actor silhouette: bool (H, W).
@@ -455,6 +459,11 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     else:
         bgm = np.zeros((1, 65), np.float64)
         fgm = np.zeros((1, 65), np.float64)
+        # grabCut seeds its colour models with k-means++ drawn from OpenCV's RNG, which is
+        # per thread and advances with every call: without a fixed seed the same image gave
+        # another silhouette on its second call, or in another worker thread, and a take
+        # tracked differently from run to run (the automatic start's arms take: 17-25 mm)
+        cv2.setRNGSeed(GRABCUT_SEED)
         cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
         res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
         if scale != 1.0:

@@ -262,11 +262,14 @@ def working_cameras(cameras, actor_px=WORK_ACTOR_PX):
     ``actor_px`` pixels (:func:`actor_heights_px`) is scaled down so that he is that tall
     (``Camera.scaled``: intrinsics follow ``cv2.resize``'s pixel centres); the others
     (and cameras without an image size) are kept.  Never scales up.  ``actor_px`` 0 or
-    None: full resolution."""
+    None: full resolution.  Idempotent: a camera already at the working size (the actor
+    within a pixel of the image's rounding of ``actor_px``) is kept."""
     heights = actor_heights_px(cameras) if actor_px else [None] * len(cameras)
     cams, scales = [], []
     for cam, h in zip(cameras, heights):
-        f = 1.0 if (not actor_px or cam.size is None or h is None or h <= actor_px) else actor_px / h
+        small = (not actor_px or cam.size is None or h is None
+                 or h <= actor_px * (1.0 + 1.0 / min(cam.size)))
+        f = 1.0 if small else actor_px / h
         cams.append(cam.scaled(f) if f < 1.0 else cam)
         scales.append(f)
     return cams, scales

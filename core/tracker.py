@@ -204,6 +204,11 @@ class TrackerConfig:
     #: A-pose); 0 disables
     reinit_after: int = 3
 
+    @property
+    def px(self):
+        """``pixel_scale`` with None read as 1: what the pixel tolerances are multiplied by."""
+        return self.pixel_scale or 1.0
+
 
 def config_from_switches(collisions=True, oriented_edges=False, particle_filters=False, sizing=True,
                          mirror_hypotheses=True, straighten=True, reinit=True, **kw):
@@ -280,7 +285,7 @@ class Tracker:
         d = np.concatenate(ev.model_dist) if ev.model_dist else np.zeros(0)
         if len(d) == 0:
             return float("inf"), 0.0, 0.0, ev
-        near = self.cfg.near_px * (self.cfg.pixel_scale or 1.0)
+        near = self.cfg.near_px * self.cfg.px
         return (float(np.median(d)), float(np.mean(d < near)), contour_coverage(obs, ev, 2 * near), ev)
 
     def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None, points=None):
@@ -484,7 +489,7 @@ class Tracker:
         if self.collisions is not None:
             depth, _ = self.collisions.max_penetration(sk.forward_kinematics(self.skel, pose), self.body,
                                                        tolerated=False)
-        lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px * (self.cfg.pixel_scale or 1.0)
+        lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px * self.cfg.px
                 or frac < self.cfg.lost_fraction
                 or cov < self.cfg.lost_coverage)
         return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, penetration_m=float(depth))

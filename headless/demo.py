@@ -76,7 +76,7 @@ def run(args):
     export_fbx(os.path.join(out, "take.fbx"), body)
     summary = visual_report(take, out, cams, vids)
     print("\nresults:")
-    for n in ("take.blend", "take.bvh", "take.fbx", "take.trc", "report.json", "report.html"):
+    for n in ("take.blend", "take.bvh", "take.fbx", "take.trc", "report.json", "report.html", "body_model.json"):
         print(f"  {os.path.join(out, n)}")
     print(f"MPJPE {summary['mpjpe_mm']:.1f} mm (offset-removed {summary['mpjpe_offset_removed_mm']:.1f} mm), "
           f"bone angles {summary['angle_error_deg']:.1f} deg, tracked {100 * summary['tracked_fraction']:.0f}% "

@@ -174,8 +174,9 @@ def test_auto_track_at_a_working_resolution():
     plates = [FrameSource(os.path.join(d, "plates", f"{c.name}.mp4")) for c in cams]
     try:
         work, _ = working_cameras(cams, 100)
-        # this size is one where a second pass changes a camera's size
-        assert [c.size for c in working_cameras(work, 100)[0]] != [c.size for c in work]
+        # a second pass keeps them (it used to round one a pixel narrower)
+        again, scales = working_cameras(work, 100)
+        assert [c.size for c in again] == [c.size for c in work] and scales == [1.0] * len(work)
         out = list(ai.auto_track_frames(cams, src, range(2), plates=plates, work_actor_px=100))
         assert len(out) == 2 and out[-1][0].lost == []
     finally:

@@ -106,6 +106,26 @@ def test_silhouette_iou_and_no_shadow(scene):
         assert (sil & shadow).sum() < 0.01 * shadow.sum(), refine
 
 
+def test_silhouette_is_a_function_of_the_image():
+    """The same image gives the same silhouette on every call and in any worker thread
+    (grabCut draws its colour models' k-means++ start from OpenCV's per-thread RNG)."""
+    from concurrent.futures import ThreadPoolExecutor
+    plates, img, ell, _ = make_scene(seed=3)
+    rng = np.random.default_rng(1)
+    # a patchy, low-contrast actor: where grabCut's colour models start matters
+    patches = cv2.resize(rng.uniform(40, 220, (8, 6, 3)).astype(np.float32), (img.shape[1], img.shape[0]),
+                         interpolation=cv2.INTER_NEAREST)
+    img = img.copy()
+    img[ell] = np.clip(0.5 * img[ell] + 0.5 * patches[ell], 0, 255).astype(np.uint8)
+    bg = F.BackgroundModel().fit(plates)
+    first = F.silhouette(img, bg)
+    again = [F.silhouette(img, bg) for _ in range(3)]
+    with ThreadPoolExecutor(2) as pool:
+        threaded = list(pool.map(lambda _: F.silhouette(img, bg), range(4)))
+    for s in again + threaded:
+        assert np.array_equal(s, first)
+
+
 def test_silhouette_empty_plate_and_speck(scene):
     plates, _, _, _, bg = scene
     rng = np.random.default_rng(5)
