@@ -202,10 +202,18 @@ def load_body_model(path):
     if not isinstance(d, dict) or d.get("format") != "markerless_mocap.body_model":
         raise MocapInputError(f"{path} is not a body model file (format markerless_mocap.body_model)")
     try:
-        skel = sk.Skeleton.from_lengths({k: float(v) for k, v in d["segment_lengths_m"].items()})
+        lengths = {k: float(v) for k, v in d["segment_lengths_m"].items()}
+        bad = [k for k, v in lengths.items() if not (np.isfinite(v) and 0.0 <= v < 3.0)]
+        if bad:
+            raise MocapInputError(f"body model {path}: segment length(s) {', '.join(bad)} not in [0, 3) m")
+        skel = sk.Skeleton.from_lengths(lengths)
         body = bd.Body.from_dict(d["body"])
     except (KeyError, TypeError, ValueError) as e:
         raise MocapInputError(f"body model {path}: malformed ({e})") from e
+    sizes = np.stack([body.a, body.b, body.h, body.taper])
+    bad = [n for n, ok in zip(body.names, (np.isfinite(sizes) & (sizes > 0)).all(0)) if not ok]
+    if bad:
+        raise MocapInputError(f"body model {path}: cone(s) {', '.join(bad)} need finite a, b, h, taper > 0")
     return skel, body
 
 

@@ -164,3 +164,21 @@ def test_body_model_roundtrip(tmp_path):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(MocapInputError, match="bad.json"):
         sz.load_body_model(str(tmp_path / "bad.json"))
+
+
+def test_body_model_with_impossible_sizes_is_refused(tmp_path):
+    import json
+    skel = sk.Skeleton.generic(1.7)
+    body = bd.make_body(skel)
+    p = tmp_path / "actor.json"
+    sz.save_body_model(str(p), skel, body)
+    d = json.loads(p.read_text())
+    d["body"]["a"][d["body"]["names"].index("r_shin")] = -0.05
+    (tmp_path / "neg.json").write_text(json.dumps(d))
+    with pytest.raises(MocapInputError, match=r"neg.json: cone\(s\) r_shin"):
+        sz.load_body_model(str(tmp_path / "neg.json"))
+    d = json.loads(p.read_text())
+    d["segment_lengths_m"]["thigh"] = float("nan")
+    (tmp_path / "nan.json").write_text(json.dumps(d))
+    with pytest.raises(MocapInputError, match=r"nan.json: segment length\(s\) thigh"):
+        sz.load_body_model(str(tmp_path / "nan.json"))
