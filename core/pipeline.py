@@ -23,7 +23,7 @@ from .features import BackgroundModel, compute_features
 from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
 from .sizing import save_body_model
-from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints
+from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints, length_mismatch
 from .trc import write_trc
 
 
@@ -300,13 +300,21 @@ def scaled_sources(work_cams, scales, sources, plates=None):
     return srcs, (pls if plates else plates)
 
 
+#: refuse a given skeleton whose lengths differ from the init joints' by more than this
+#: (median over the segments the joints measure)
+MAX_MODEL_LENGTH_MISMATCH = 0.10
+
+
 def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
                  skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX):
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
     the first pose fitted to them, and they stay in the first frame's fit) or from a given
-    ``skel``, ``body`` and ``pose0`` (e.g. an armature the artist sized and posed).
+    ``skel``, ``body`` and ``pose0`` (e.g. an armature the artist sized and posed).  Given
+    both a skeleton and joints (a body model of this actor and the joints of this take),
+    the pose is fitted to the joints with the skeleton's lengths; a skeleton whose lengths
+    are off the joints' by more than ``MAX_MODEL_LENGTH_MISMATCH`` is refused.
     ``state`` is the :class:`TakeResult` being filled (the same object every time), so a
     consumer that stops early keeps what was tracked.  ``bgs``: background models already
     learnt (one per camera, at the working resolution), else they are learnt from the
@@ -321,6 +329,11 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     if fps:
         cfg = dataclasses.replace(cfg, fps=float(fps))
     rms = None
+    if skel is not None and init_joints is not None:
+        off = length_mismatch(skel, init_joints)
+        if off > MAX_MODEL_LENGTH_MISMATCH:
+            raise MocapInputError(f"the body model's segment lengths differ from those the init joints measure "
+                                  f"by {100 * off:.0f}% (median): is it this actor's model?")
     if skel is None:
         if init_joints is None:
             raise ValueError("track_frames needs init_joints or skel + body + pose0")

@@ -182,3 +182,18 @@ def test_body_model_with_impossible_sizes_is_refused(tmp_path):
     (tmp_path / "nan.json").write_text(json.dumps(d))
     with pytest.raises(MocapInputError, match=r"nan.json: segment length\(s\) thigh"):
         sz.load_body_model(str(tmp_path / "nan.json"))
+
+
+def test_length_mismatch_tells_this_actor_from_another():
+    from markerless_mocap.core.joints import TRC_JOINTS
+    from markerless_mocap.core.tracker import length_mismatch
+    rng = np.random.default_rng(5)
+    L = sk.generic_lengths(1.62)
+    L.update(thigh=0.37, upper_arm=0.29)
+    actor = sk.Skeleton.from_lengths(L)
+    pose = _apose(actor, yaw=0.4, rng=rng, jitter=0.1)
+    J = sk.joint_positions(actor, sk.forward_kinematics(actor, pose), TRC_JOINTS)
+    marks = {n: p + rng.normal(0, 0.01, 3) for n, p in zip(TRC_JOINTS, J)}     # clicks: 1 cm
+    assert length_mismatch(actor, marks) < 0.06
+    other = sk.Skeleton.from_lengths({k: 1.15 * v for k, v in L.items()})
+    assert length_mismatch(other, marks) > 0.10

@@ -162,6 +162,10 @@ def test_the_body_model_of_a_take_starts_the_next_one(tracked, tmp_path):
     assert rep2["body_model_file"] == str(model)
     assert not rep2["extensions"]["silhouette_sizing"]["on"]
     assert (out / "body_model.json").is_file() and "body_model.json" in r.stdout
+    # another actor's model (20% longer) with this take's joints: refused, nothing written
+    save_body_model(str(tmp_path / "other.json"), sk.Skeleton.from_lengths({k: 1.2 * v for k, v in L.items()}), b)
+    r = cli(*track_args(tmp_path / "other", frames="0:2", extra=("--body-model", str(tmp_path / "other.json"))))
+    assert r.returncode == 2 and "is it this actor's model" in r.stderr and not (tmp_path / "other").exists()
     # not a body model: refused, naming the file, nothing written
     r = cli(*track_args(tmp_path / "bad", frames="0:2", extra=("--body-model", str(tracked / "report.json"))))
     assert r.returncode == 2 and "report.json" in r.stderr and "not a body model" in r.stderr
