@@ -203,9 +203,12 @@ def load_body_model(path):
         raise MocapInputError(f"{path} is not a body model file (format markerless_mocap.body_model)")
     try:
         lengths = {k: float(v) for k, v in d["segment_lengths_m"].items()}
-        bad = [k for k, v in lengths.items() if not (np.isfinite(v) and 0.0 <= v < 3.0)]
-        if bad:
-            raise MocapInputError(f"body model {path}: segment length(s) {', '.join(bad)} not in [0, 3) m")
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise MocapInputError(f"body model {path}: malformed ({e})") from e
+    bad = [k for k, v in lengths.items() if not (np.isfinite(v) and 0.0 <= v < 3.0)]
+    if bad:
+        raise MocapInputError(f"body model {path}: segment length(s) {', '.join(bad)} not in [0, 3) m")
+    try:
         skel = sk.Skeleton.from_lengths(lengths)
         body = bd.Body.from_dict(d["body"])
     except (KeyError, TypeError, ValueError) as e:

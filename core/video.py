@@ -341,7 +341,6 @@ class ScaledSource:
         self.path = getattr(src, "path", None)
 
     def read(self, i):
-        import cv2
         return cv2.resize(self.src.read(i), self.size, interpolation=cv2.INTER_AREA)
 
     def close(self):
