@@ -27,7 +27,7 @@ from ..blender import body_io
 from ..core.autoinit import auto_initialise
 from ..core.errors import MocapInputError
 from ..core.pipeline import with_pixel_scale
-from .build_body import build_in_object_mode
+from .build_body import build_in_object_mode, replace_body_property
 from .track import active_job, footage_ready, frame_observations, read_inputs, tracker_config
 
 
@@ -84,9 +84,7 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
     bl_label = "Automatic Start"
     bl_options = {'REGISTER', 'UNDO'}
 
-    replace: BoolProperty(name="Replace", default=False,
-                          description="Replace the scene's body armature (else a new one is built "
-                                      "and the old one kept)")
+    replace: replace_body_property()
     use_body: BoolProperty(name="Use Body Sizes", default=False,
                            description="Find, orient and pose the scene's body as it is (this actor's "
                                        "loaded body model) instead of sizing a generic model")

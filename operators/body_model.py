@@ -29,7 +29,7 @@ from ..blender import body_io
 from ..core import body as bd
 from ..core.errors import MocapInputError
 from ..core.sizing import load_body_model, save_body_model
-from .build_body import build_in_object_mode
+from .build_body import build_in_object_mode, replace_body_property
 from .track import active_job
 
 ASSET_TAG = "mocap body"
@@ -139,9 +139,7 @@ class MOCAP_OT_load_body_model(bpy.types.Operator, ImportHelper):
 
     filename_ext = ".json"
     filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
-    replace: BoolProperty(name="Replace", default=False,
-                          description="Replace the scene's body armature (else a new one is built "
-                                      "and the old one kept)")
+    replace: replace_body_property()
 
     @classmethod
     def poll(cls, context):

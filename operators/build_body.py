@@ -90,6 +90,14 @@ def build_body(scene, model=None, height=1.75, proportions='AUTO', filepath="", 
     return obj, source
 
 
+def replace_body_property():
+    """The ``replace`` option of the operators that build a body armature (the contract of
+    :func:`build_in_object_mode`)."""
+    return BoolProperty(name="Replace", default=False,
+                        description="Replace the scene's body armature (else a new one is built "
+                                    "and the old one kept)")
+
+
 def build_in_object_mode(op, context, build):
     """The shared ``execute`` of the operators that build a new body armature (``op.replace``
     says whether the scene's body is replaced): object mode, then ``build()``; a
@@ -119,9 +127,7 @@ class MOCAP_OT_build_body(bpy.types.Operator):
     proportions: EnumProperty(name="Proportions", items=PROPORTIONS, default='AUTO')
     filepath: StringProperty(name="Joints File", subtype='FILE_PATH', default="",
                              description="Init-joints JSON to fit the segment lengths to")
-    replace: BoolProperty(name="Replace", default=False,
-                          description="Replace the scene's body armature (else a new one is built "
-                                      "and the old one kept)")
+    replace: replace_body_property()
 
     @classmethod
     def poll(cls, context):

@@ -11,6 +11,7 @@ and other panels can use them.
 """
 import bpy
 
+from ..blender import body_io
 from ..blender import footage as bfootage
 from ..operators.import_rig import rig_objects
 
@@ -204,9 +205,9 @@ class MOCAP_PT_body(_MocapStepPanel, bpy.types.Panel):
         operator_button(row, OP_SAVE_BODY_MODEL, "Save Model", icon='EXPORT')
         operator_button(layout, OP_MARK_BODY_ASSET, "Mark as Asset", icon='ASSET_MANAGER')
         obj = m.body_object if m is not None else None
-        if obj is not None and "mocap_lengths" in obj:
-            if "mocap_keep_sizes" in obj:
-                layout.prop(obj, '["mocap_keep_sizes"]', text="Keep Cone Sizes")
+        if body_io.is_body(obj):
+            if body_io.KEEP_SIZES in obj:
+                layout.prop(obj, f'["{body_io.KEEP_SIZES}"]', text="Keep Cone Sizes")
             else:
                 layout.label(text="Cones sized on the first tracked frame", icon='INFO')
 
@@ -221,7 +222,7 @@ class MOCAP_PT_initialise(_MocapStepPanel, bpy.types.Panel):
         operator_button(layout, OP_INITIALISE, "Initialise Pose", icon='POSE_HLT')
         op = operator_button(layout, OP_AUTO_INIT, "Automatic Start", icon='AUTO')
         m = _settings(context.scene)
-        if op is not None and m is not None and m.body_object is not None and "mocap_lengths" in m.body_object:
+        if op is not None and m is not None and body_io.is_body(m.body_object):
             op = operator_button(layout, OP_AUTO_INIT, "Automatic Start, This Body", icon='AUTO')
             if op is not None:
                 op.use_body = True
