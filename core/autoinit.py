@@ -490,6 +490,30 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     return tracker.skel, tracker.body, pose, report
 
 
+def describe_start(rep):
+    """One line saying how an automatic start went and how far to trust it, for the
+    operator's report and the command line.  ``rep`` is :func:`auto_initialise`'s report
+    (or ``report["auto_init"]`` of :func:`auto_track_frames`, with its facing check).
+    Returns (text, confident)."""
+    text = (f"{rep['hull_height_m']:.2f} m tall, facing {rep['yaw_deg']:.0f} deg, "
+            f"{100 * rep['coverage']:.0f}% of the outline explained, residual {rep['residual_px']:.1f} px")
+    fc = rep.get("facing_check")
+    if fc:
+        text += (f"; facing check over {fc['frames']} frames kept the "
+                 + ("best start" if fc["chosen"] == "best" else "start facing the other way"))
+    if rep.get("body_model") == "given":
+        text += "; body model given (lengths and cones as sized)"
+    else:
+        text += ("; segment lengths from the anthropometric table scaled to the stature, legs from floor "
+                 "contact (not measured: give a body model for measured lengths)")
+    confident = bool(rep["confident"])
+    if not confident:
+        text += " -- not confident" + (
+            f": the model facing {rep['runner_up_yaw_deg']:.0f} deg scored within {rep['score_margin']:.2f}"
+            if rep.get("score_margin") is not None else "") + "; check the first pose"
+    return text, confident
+
+
 def reinitialise(tracker, obs, last_good_pose, yaw_offsets_deg=(0, 45, -45, 90, -90, 180), keep=2,
                  try_generic=True):
     """Recover a lost track: root re-found from the visual hull (else the last good

@@ -182,6 +182,10 @@ def run(args):
             s.close()
     print(f"tracked {report['frames']} frames from {len(cameras)} cameras in {report['seconds_total']:.1f} s "
           f"({report['seconds_per_frame']:.2f} s/frame), lost: {report['lost'] or 'none'}")
+    if "auto_init" in init_report:
+        from ..core.autoinit import describe_start
+        text, confident = describe_start(init_report["auto_init"])
+        print(f"automatic start on frame {frames[0]}: {text}")
     names = ("take.bvh", "take.trc", "report.json", "body_model.json")
     if not args.no_blend:
         names = ("take.blend",) + names

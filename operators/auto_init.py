@@ -24,7 +24,7 @@ from bpy.props import BoolProperty
 
 from ..blender import armature
 from ..blender import body_io
-from ..core.autoinit import auto_initialise
+from ..core.autoinit import auto_initialise, describe_start
 from ..core.errors import MocapInputError
 from ..core.pipeline import with_pixel_scale
 from .build_body import build_in_object_mode, replace_body_property
@@ -109,14 +109,9 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
         if built is None:
             return {'CANCELLED'}
         obj, rep = built
-        msg = (f"Automatic start on frame {scene.frame_current}: {obj.name}, {rep['hull_height_m']:.2f} m tall, "
-               f"facing {rep['yaw_deg']:.0f} deg, {100 * rep['coverage']:.0f}% of the outline explained, "
-               f"residual {rep['residual_px']:.1f} px")
-        if not rep["confident"]:
-            msg += (" -- not confident" + (f": the model facing {rep['runner_up_yaw_deg']:.0f} deg scored "
-                                          f"within {rep['score_margin']:.2f}" if rep["score_margin"] is not None
-                                          else "") + "; check the pose before tracking")
-        self.report({'INFO'} if rep["confident"] else {'WARNING'}, msg + kept)
+        text, confident = describe_start(rep)
+        msg = f"Automatic start on frame {scene.frame_current}: {obj.name}, {text}"
+        self.report({'INFO'} if confident else {'WARNING'}, msg + kept)
         return {'FINISHED'}
 
 

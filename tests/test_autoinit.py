@@ -229,3 +229,34 @@ def test_auto_track_with_the_actors_body_model_never_resizes_it():
     ii = [TRC_JOINTS.index(n) for n in LIMB_JOINTS]
     err = np.linalg.norm(np.array(state.joints)[:, ii] - gt[:3, ii], axis=2).mean()
     assert err < 0.05, err
+
+
+def test_cli_track_init_auto_says_how_far_to_trust_the_start(tmp_path):
+    """``cli.py track --init auto`` (the batch path): the take is written, report.json holds
+    the start's report, and the command line says how the start went -- its confidence and
+    that the lengths are the table's, not measured."""
+    import json
+    import subprocess
+    import sys
+    from test_operators_body import cached_take
+    d = cached_take(**AUTO_TAKE)
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    args = [sys.executable, os.path.join(root, "cli.py"), "track", "--calib", os.path.join(d, "calib.toml")]
+    for c in cams:
+        args += ["--video", os.path.join(d, "videos", f"{c.name}.mp4"),
+                 "--plate", os.path.join(d, "plates", f"{c.name}.mp4")]
+    out = tmp_path / "auto"
+    r = subprocess.run(args + ["--init", "auto", "--frames", "0:2", "--out", str(out), "--quiet", "--no-blend"],
+                       capture_output=True, text=True, timeout=600, cwd=root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((out / "report.json").read_text())["auto_init"]
+    text, confident = ai.describe_start(rep)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("automatic start on frame 0:")]
+    assert line == [f"automatic start on frame 0: {text}"]
+    assert f"{rep['hull_height_m']:.2f} m tall" in text and "not measured" in text
+    assert ("not confident" in text) == (not confident) == (not rep["confident"])
+    # the same report with a body model given and a close runner-up
+    rep2 = dict(rep, body_model="given", confident=False, score_margin=0.01, runner_up_yaw_deg=180.0)
+    text2, c2 = ai.describe_start(rep2)
+    assert not c2 and "body model given" in text2 and "facing 180 deg scored within 0.01" in text2
