@@ -71,14 +71,18 @@ def background_models(plates, sources, frames, n_median=15):
     """One BackgroundModel per camera, from its plate or (no plate) from the take itself.
 
     Without a plate the background is learnt from ``n_median`` frames spread over the
-    take (the actor moves, so each pixel's mixture is dominated by the background).
+    camera's whole footage (not only ``frames``, the tracked range: the further the actor
+    moves between them, the more of each pixel's mixture is background).  Where the actor
+    stays in those frames he is learnt as background: see :func:`start_warning`.
     """
     def one(ci):
         if plates and plates[ci] is not None:
             pl = plates[ci]
             imgs = [pl.read(i) for i in range(min(pl.frame_count, 10))]
         else:
-            idx = np.linspace(frames.start, frames.stop - 1, min(n_median, len(frames))).astype(int)
+            n = getattr(sources[ci], "frame_count", None)
+            span = range(0, n) if n else frames
+            idx = np.linspace(span.start, span.stop - 1, min(n_median, len(span))).astype(int)
             imgs = [sources[ci].read(int(i)) for i in idx]
         return BackgroundModel().fit(imgs)
 
@@ -90,6 +94,27 @@ def background_models(plates, sources, frames, n_median=15):
         return [one(ci) for ci in range(len(sources))]
     with ThreadPoolExecutor(max_workers=workers) as pool:
         return list(pool.map(one, range(len(sources))))
+
+
+def learnt_from_take(plates):
+    """True when no camera has a plate (every background is learnt from the footage)."""
+    return not plates or all(p is None for p in plates)
+
+
+def start_warning(frame, res, plates):
+    """The warning a take deserves when its first frame (``res``, a tracker FrameResult)
+    is flagged lost, or None.  Without plates the likely cause is named: where the actor
+    stays still in the frames the background was learnt from, he is background (measured:
+    the 40-frame long-armed walk, 4 cameras, tracks at 27.5 mm with its plates and loses
+    every frame without them)."""
+    if not res.lost:
+        return None
+    text = (f"frame {frame}: the first pose is flagged lost (median residual {res.residual_px:.1f} px, "
+            f"{100 * res.near_fraction:.0f}% of the model's contours near an image contour)")
+    if learnt_from_take(plates):
+        return text + ("; no background plate was given, and where the actor stays still in the footage "
+                       "the background learnt from it holds him: give an empty-room plate per camera")
+    return text + "; check the start (init joints or body armature), the calibration and the plates"
 
 
 @dataclass
@@ -108,6 +133,7 @@ class TakeResult:
     flipped: dict = field(default_factory=dict)        #: mirror hypothesis DOF -> frames where it was kept
     straightened: dict = field(default_factory=dict)   #: folded-arm hypothesis DOF -> frames where it was kept
     reinitialised: list = field(default_factory=list)  #: video frame indices re-initialised after a run of losses
+    warnings: list = field(default_factory=list)       #: what the user should know about this take (text)
     config: object = None                              #: the TrackerConfig used
     skel: object = None
     body: object = None
@@ -356,6 +382,9 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
             if n == 0:
                 res = tracker.initialise(obs, pose0, joints=init_joints, images=images)
                 state.body = tracker.body          # sized to the silhouettes (if configured)
+                w = start_warning(fi, res, plates)
+                if w:
+                    state.warnings.append(w)
             else:
                 res = tracker.track(obs, images)
             res.seconds = time.perf_counter() - t0
@@ -441,6 +470,7 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "dof_names": list(sk.DOF_NAMES[:6]) + list(sk.DOF_NAMES[6:]),
         "pose_vectors": [[float(v) for v in p.as_vector()] for p in state.poses],
         "cpu_count": os.cpu_count(),
+        "warnings": list(state.warnings),
     }
     if extra_report:
         report.update(extra_report)

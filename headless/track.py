@@ -182,6 +182,8 @@ def run(args):
             s.close()
     print(f"tracked {report['frames']} frames from {len(cameras)} cameras in {report['seconds_total']:.1f} s "
           f"({report['seconds_per_frame']:.2f} s/frame), lost: {report['lost'] or 'none'}")
+    for w in report.get("warnings", ()):
+        print(f"warning: {w}", file=sys.stderr)
     if "auto_init" in init_report:
         from ..core.autoinit import describe_start
         text, confident = describe_start(init_report["auto_init"])

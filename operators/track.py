@@ -42,7 +42,7 @@ from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
 from ..core.joints import TRC_JOINTS
 from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, observe, scaled_sources,
-                             with_pixel_scale, working_cameras)
+                             start_warning, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource
 from .import_rig import rig_objects
@@ -204,6 +204,9 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
                 if n == 0:
                     res = tracker.initialise(obs, pose0, images=images)
                     state.body = tracker.body      # cones sized to the silhouettes (if configured)
+                    w = start_warning(f, res, plates)
+                    if w:
+                        state.warnings.append(w)
                 else:
                     res = tracker.track(obs, images)
                 res.seconds = time.perf_counter() - t0
@@ -251,6 +254,7 @@ class TrackJob:
     poses: list = field(default_factory=list)
     residuals: list = field(default_factory=list)
     lost: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)   #: core.pipeline.start_warning's text, if any
     error: object = None
     done: bool = False
     started: float = 0.0
@@ -273,6 +277,9 @@ class TrackJob:
                                                self.pose0, self.config, self.cancel_event):
                 if len(state.frames) == 1 and state.body is not self.body:
                     self.queue.put(("body", state.body))
+                if len(state.frames) == 1:
+                    for w in state.warnings:
+                        self.queue.put(("warning", w))
                 self.queue.put(("frame", f, res.pose, float(res.residual_px), bool(res.lost)))
                 if self.step_hook is not None:
                     self.step_hook(self, len(state.frames))
@@ -307,6 +314,8 @@ class TrackJob:
                 n += 1
             elif item[0] == "body":
                 self.sized_body = item[1]
+            elif item[0] == "warning":
+                self.warnings.append(item[1])
             elif item[0] == "error":
                 self.error = (item[1], item[2])
             else:
@@ -476,6 +485,8 @@ class MOCAP_OT_track(bpy.types.Operator):
         msg = "{} {} of {} frames".format("Stopped after" if job.cancelled else "Tracked", n, job.total)
         if act is not None:
             msg += f", keyed in action {act.name!r}, last residual {scene.mocap.last_residual:.2f} px"
+        for w in job.warnings:
+            self.report({'WARNING'}, w)
         if job.lost:
             self.report({'WARNING'}, f"{msg}; lost frames: {scene.mocap.lost_frames}")
         else:

@@ -222,3 +222,21 @@ def test_track_panel_switches_reach_the_tracker(ready):
     finally:
         m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = True, False, False, True
         m.use_limb_flips = m.use_straighten = m.use_reinit = True
+
+
+def test_a_lost_first_frame_without_plates_is_reported(ready):
+    """The worker passes core.pipeline.start_warning's text to the main thread: without
+    plates the tiny take's standing actor is learnt as background and the first frame is lost."""
+    from markerless_mocap.operators import track as T
+    job = T.make_job(ready, ready.frame_start, ready.frame_start)
+    assert any(p is not None for p in job.inputs.plates)     # the studio layout's plates were found
+    job.start()
+    job.wait(timeout=300)
+    assert job.done and job.error is None and job.warnings == []
+    job = T.make_job(ready, ready.frame_start, ready.frame_start)
+    job.inputs.plates = [None] * len(job.inputs.plates)
+    job.start()
+    job.wait(timeout=300)
+    assert job.done and job.error is None and job.lost == [ready.frame_start]
+    assert len(job.warnings) == 1 and "no background plate" in job.warnings[0]
+    assert job.warnings[0].startswith(f"frame {ready.frame_start}: the first pose is flagged lost")

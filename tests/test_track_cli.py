@@ -170,3 +170,21 @@ def test_the_body_model_of_a_take_starts_the_next_one(tracked, tmp_path):
     r = cli(*track_args(tmp_path / "bad", frames="0:2", extra=("--body-model", str(tracked / "report.json"))))
     assert r.returncode == 2 and "report.json" in r.stderr and "not a body model" in r.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_without_plates_a_still_actor_is_reported(tracked, tmp_path):
+    """No --plate: the background is learnt from the footage, where the demo's actor (arms
+    only, feet and trunk still) is background too; the first frame is lost and the warning
+    says why, on stderr and in report.json.  With its plates the take has no warning."""
+    assert json.loads((tracked / "report.json").read_text())["warnings"] == []
+    a = track_args(tmp_path / "np", frames="0:2", extra=("--no-blend",))
+    i = a.index("--plate")
+    a = a[:i] + a[i + 2 * len(CAMS):]
+    assert "--plate" not in a
+    r = cli(*a)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((tmp_path / "np" / "report.json").read_text())
+    assert 0 in rep["lost"] and len(rep["warnings"]) == 1
+    w = rep["warnings"][0]
+    assert w.startswith("frame 0: the first pose is flagged lost") and "no background plate" in w
+    assert f"warning: {w}" in r.stderr
