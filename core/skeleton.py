@@ -194,12 +194,15 @@ def generic_lengths(height=1.75):
     Keys: see :func:`rest_joint_positions`.  Ratios from standard anthropometric tables
     (Winter / Drillis-Contini) rounded; they are only a starting point for the fit.  The
     arm follows Winter's table (upper arm 0.186 H, forearm 0.146 H, hand 0.108 H: shoulder
-    at 0.818 H, elbow 0.630 H, wrist 0.485 H).
+    at 0.818 H, elbow 0.630 H, wrist 0.485 H).  The skull base is at 0.9 H and the head
+    0.1 H long, so the standing height (core.body.stature) is ``height`` (the head was
+    0.19 m once: the model stood 0.9% taller than asked, its crown 1.5 cm above the
+    visual hull's).
     """
     s = height / 1.75
     L = dict(
         hip_width=0.18, thigh=0.43, shin=0.43, ankle_height=0.075, foot=0.17, foot_drop=0.06,
-        abdomen_offset=0.10, abdomen=0.15, thorax=0.30, neck=0.09, head=0.19,
+        abdomen_offset=0.10, abdomen=0.15, thorax=0.30, neck=0.09, head=0.175,
         shoulder_width=0.36, clavicle_drop=0.05, clavicle_inset=0.02,
         upper_arm=0.325, forearm=0.255, hand=0.19,
     )

@@ -143,3 +143,17 @@ def test_body_models():
     b2 = bd.Body.from_dict(b.to_dict())
     np.testing.assert_allclose(b2.k, b.k)
     assert (b.h > 0).all() and (b.a > 0).all() and (b.taper > 0).all()
+
+
+@pytest.mark.parametrize("height", (1.5, 1.75, 2.0))
+def test_generic_skeleton_is_as_tall_as_asked(height):
+    """Skeleton.generic(h) stands h tall (sole to crown), so that the automatic start's
+    model is the visual hull's height; shoulder and hip heights follow the table."""
+    skel = sk.Skeleton.generic(height)
+    assert bd.stature(skel) == pytest.approx(height, abs=1e-9)
+    rest = sk.forward_kinematics(skel, sk.Pose.rest(root_t=(0, 0, 0)))
+    sole = rest.o[sk.SEG["l_foot"]][2] - skel.lengths["ankle_height"]
+    z = {n: (sk.joint_positions(skel, rest, (n,))[0][2] - sole) / height for n in ("l_shoulder", "l_hip", "l_knee")}
+    assert z["l_shoulder"] == pytest.approx(0.82, abs=0.005)
+    assert z["l_hip"] == pytest.approx(0.534, abs=0.005)
+    assert z["l_knee"] == pytest.approx(0.289, abs=0.005)
