@@ -374,10 +374,25 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
         bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)
     tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
+    yield from track_loop(tracker, state, frames, lambda fi: [s.read(fi) for s in sources], cameras, bgs,
+                          pose0, plates=plates, init_joints=init_joints)
+
+
+def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=None, init_joints=None,
+               cancel=None):
+    """The per-frame loop of :func:`track_frames` and of Blender's track job: for each of
+    ``frames``, ``read_images(frame)`` (one image per camera), silhouettes and edges
+    (:func:`observe`), the first frame initialised from ``pose0`` (the cones sized, a lost
+    start warned of: :func:`start_warning`), the others tracked; each frame recorded in
+    ``state`` (a :class:`TakeResult`).  ``cancel`` (a threading.Event) is checked before
+    each frame.  Yields ``(state, frame, FrameResult, joints (15, 3))``."""
+    skel = tracker.skel
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:
         for n, fi in enumerate(frames):
+            if cancel is not None and cancel.is_set():
+                return
             t0 = time.perf_counter()
-            images = [s.read(fi) for s in sources]
+            images = read_images(fi)
             obs = observe(images, cameras, bgs, pool)
             if n == 0:
                 res = tracker.initialise(obs, pose0, joints=init_joints, images=images)
@@ -388,10 +403,9 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
             else:
                 res = tracker.track(obs, images)
             res.seconds = time.perf_counter() - t0
-            kin = sk.forward_kinematics(skel, res.pose)
-            J = sk.joint_positions(skel, kin, TRC_JOINTS)
+            J = sk.joint_positions(skel, sk.forward_kinematics(skel, res.pose), TRC_JOINTS)
             state.record(fi, res, J)
-            yield state, fi, res, J
+            yield state, int(fi), res, J
 
 
 # ----------------------------------------------------------------------------- outputs

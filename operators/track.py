@@ -17,9 +17,9 @@ from the initialised pose (``Tracker.initialise``), the next ones from the predi
 
 Why not ``core.pipeline.track_frames``: it sizes the skeleton and the cones from joint
 centres itself and initialises from them; here the body is the armature's (edited cone
-sizes, the artist's initialisation), so :func:`track_take` is the same loop (same
-``background_models`` / ``observe`` / ``Tracker`` / ``TakeResult``, same yield contract)
-starting from a given skeleton, body and pose.
+sizes, the artist's initialisation), so :func:`track_take` runs the same per-frame loop
+(``core.pipeline.track_loop``, same yield contract) from a given skeleton, body and pose,
+reading each scene frame through the cameras' frame offsets.
 """
 import dataclasses
 import os
@@ -27,7 +27,6 @@ import queue
 import threading
 import time
 import traceback
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import bpy
@@ -40,9 +39,8 @@ from ..blender import cameras as rig_cameras
 from ..blender import footage as bfootage
 from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
-from ..core.joints import TRC_JOINTS
 from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, observe, scaled_sources,
-                             start_warning, with_pixel_scale, working_cameras)
+                             track_loop, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource
 from .import_rig import rig_objects
@@ -193,26 +191,9 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
     sources, plates = inputs.open()
     try:
         bgs = _backgrounds(inputs, sources, plates)
-        tracker = Tracker(skel, body, cfg)
-        with ThreadPoolExecutor(max_workers=min(2, len(inputs.cameras))) as pool:
-            for n, f in enumerate(scene_frames):
-                if cancel is not None and cancel.is_set():
-                    return
-                t0 = time.perf_counter()
-                images = inputs.read_images(sources, f)
-                obs = observe(images, cams, bgs, pool)
-                if n == 0:
-                    res = tracker.initialise(obs, pose0, images=images)
-                    state.body = tracker.body      # cones sized to the silhouettes (if configured)
-                    w = start_warning(f, res, plates)
-                    if w:
-                        state.warnings.append(w)
-                else:
-                    res = tracker.track(obs, images)
-                res.seconds = time.perf_counter() - t0
-                J = sk.joint_positions(skel, sk.forward_kinematics(skel, res.pose), TRC_JOINTS)
-                state.record(f, res, J)
-                yield state, int(f), res, J
+        yield from track_loop(Tracker(skel, body, cfg), state, scene_frames,
+                              lambda f: inputs.read_images(sources, f), cams, bgs, pose0, plates=plates,
+                              cancel=cancel)
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()
