@@ -580,8 +580,8 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     model file): found, oriented and posed as it is, never re-sized (the facing check
     still runs; :func:`auto_initialise`).
     """
-    from .pipeline import (WORK_ACTOR_PX, background_models, learnt_from_take, observe, track_frames,
-                           with_pixel_scale, working_rig)
+    from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, background_models, learnt_from_take, observe,
+                           track_frames, with_pixel_scale, working_rig)
     work_actor_px = WORK_ACTOR_PX if work_actor_px is None else work_actor_px
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
     cfg = with_pixel_scale(config, cameras)
@@ -602,9 +602,7 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
             skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg,
                                                      actor_model=actor_model)
         except MocapInputError as e:
-            hint = ("; no background plate was given, and where the actor stays still in the footage the "
-                    "background learnt from it holds him: give an empty-room plate per camera"
-                    if learnt_from_take(plates) else "")
+            hint = f"; {NO_PLATE_HINT}" if learnt_from_take(plates) else ""
             raise MocapInputError(f"frame {frames[0]}: {e}{hint}") from e
         alt = rep.pop("alternative", None)
         K = min(refine_frames, len(frames))

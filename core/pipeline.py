@@ -101,6 +101,11 @@ def learnt_from_take(plates):
     return not plates or all(p is None for p in plates)
 
 
+#: why a take without plates may not see its actor (start_warning, the --init auto refusal)
+NO_PLATE_HINT = ("no background plate was given, and where the actor stays still in the footage the "
+                 "background learnt from it holds him: give an empty-room plate per camera")
+
+
 def start_warning(frame, res, plates):
     """The warning a take deserves when its first frame (``res``, a tracker FrameResult)
     is flagged lost, or None.  Without plates the likely cause is named: where the actor
@@ -112,8 +117,7 @@ def start_warning(frame, res, plates):
     text = (f"frame {frame}: the first pose is flagged lost (median residual {res.residual_px:.1f} px, "
             f"{100 * res.near_fraction:.0f}% of the model's contours near an image contour)")
     if learnt_from_take(plates):
-        return text + ("; no background plate was given, and where the actor stays still in the footage "
-                       "the background learnt from it holds him: give an empty-room plate per camera")
+        return f"{text}; {NO_PLATE_HINT}"
     return text + "; check the start (init joints or body armature), the calibration and the plates"
 
 

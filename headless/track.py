@@ -186,7 +186,7 @@ def run(args):
         print(f"warning: {w}", file=sys.stderr)
     if "auto_init" in init_report:
         from ..core.autoinit import describe_start
-        text, confident = describe_start(init_report["auto_init"])
+        text, _ = describe_start(init_report["auto_init"])
         print(f"automatic start on frame {frames[0]}: {text}")
     names = ("take.bvh", "take.trc", "report.json", "body_model.json")
     if not args.no_blend:

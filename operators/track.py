@@ -39,8 +39,8 @@ from ..blender import cameras as rig_cameras
 from ..blender import footage as bfootage
 from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
-from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, observe, scaled_sources,
-                             track_loop, with_pixel_scale, working_cameras)
+from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, learnt_from_take, observe,
+                             scaled_sources, track_loop, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource
 from .import_rig import rig_objects
@@ -156,8 +156,7 @@ def read_inputs(scene):
 
 def _backgrounds(inputs, sources, plates):
     n = min(s.frame_count for s in sources)
-    return background_models(plates if any(p is not None for p in plates) else None,
-                             sources, range(0, n))
+    return background_models(None if learnt_from_take(plates) else plates, sources, range(0, n))
 
 
 def frame_observations(inputs, scene_frame):
