@@ -437,7 +437,6 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
         skel = sk.Skeleton.generic(hull["height"])
         body = bd.make_body(skel, model)
     tracker = Tracker(skel, body, cfg)
-    tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
     yaws = np.arange(n_yaws) * (2 * np.pi / n_yaws)
     res = orientation_search(tracker, obs, hull["root_xy"], hull["floor"], yaws, keep=keep,
                              iters=cfg.init_iter)
@@ -610,7 +609,6 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
         trackers = []
         for p in starts:
             t = Tracker(skel, body.copy(), cfg)
-            t.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
             t.history = [p]
             trackers.append(t)
         if K >= 3:

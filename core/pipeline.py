@@ -81,8 +81,8 @@ def background_models(plates, sources, frames, n_median=15):
             imgs = [pl.read(i) for i in range(min(pl.frame_count, 10))]
         else:
             n = getattr(sources[ci], "frame_count", None)
-            span = range(0, n) if n else frames
-            idx = np.linspace(span.start, span.stop - 1, min(n_median, len(span))).astype(int)
+            lo, hi = (0, n - 1) if n else (min(frames), max(frames))
+            idx = np.linspace(lo, hi, min(n_median, hi - lo + 1)).astype(int)
             imgs = [sources[ci].read(int(i)) for i in idx]
         return BackgroundModel().fit(imgs)
 
@@ -285,6 +285,16 @@ def with_pixel_scale(config, cameras):
     return cfg
 
 
+def take_config(config, cameras, sources):
+    """The tracker configuration of a take, the same from the command line and Blender:
+    ``config`` (TrackerConfig or None) with the pixel tolerances of :func:`with_pixel_scale`
+    for ``cameras`` (at the working resolution) and ``fps`` from the first footage that
+    states one (``sources``: FrameSources), else as configured."""
+    cfg = with_pixel_scale(config, cameras)
+    fps = next((float(f) for f in (getattr(s, "fps", None) for s in sources or ()) if f), None)
+    return dataclasses.replace(cfg, fps=fps) if fps else cfg
+
+
 def working_cameras(cameras, actor_px=WORK_ACTOR_PX):
     """(cameras at the working resolution, scale per camera).
 
@@ -354,10 +364,7 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     (:func:`with_pixel_scale`).
     """
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
-    cfg = with_pixel_scale(config, cameras)
-    fps = getattr(sources[0], "fps", None) if sources else None
-    if fps:
-        cfg = dataclasses.replace(cfg, fps=float(fps))
+    cfg = take_config(config, cameras, sources)
     rms = None
     if skel is not None and init_joints is not None:
         off = length_mismatch(skel, init_joints)
@@ -377,7 +384,6 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     if bgs is None:
         bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)
-    tracker.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
     yield from track_loop(tracker, state, frames, lambda fi: [s.read(fi) for s in sources], cameras, bgs,
                           pose0, plates=plates, init_joints=init_joints)
 

@@ -272,9 +272,7 @@ class Tracker:
         self.limbs = None        # core.limb_filters.LimbFilters once started (particle_filters)
         self.coupling = None     # this frame's filter targets used in the fit
         self.lost_run = 0        # frames in a row flagged lost (after recovery)
-        if self.cfg.collisions:
-            from .collisions import CollisionModel
-            self.collisions = CollisionModel(body)
+        self._new_collisions()
 
     def predict(self):
         h = self.history
@@ -350,9 +348,16 @@ class Tracker:
     def set_body(self, body):
         """Replace the cones (e.g. after sizing); the collision model follows."""
         self.body = body
-        if self.collisions is not None:
+        self._new_collisions()
+
+    def _new_collisions(self):
+        """The collision model of ``self.body`` (if configured), with the overlaps the body
+        has in the rest pose tolerated (:meth:`tolerate_rest_overlaps`): every tracker of a
+        take (command line, Blender, automatic start) pushes apart the same pairs."""
+        self.collisions = None
+        if self.cfg.collisions:
             from .collisions import CollisionModel
-            self.collisions = CollisionModel(body)
+            self.collisions = CollisionModel(self.body)
             self.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
 
     def _initialise(self, obs, pose, joints=None):

@@ -40,7 +40,7 @@ from ..blender import footage as bfootage
 from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, learnt_from_take, observe,
-                             scaled_sources, track_loop, with_pixel_scale, working_cameras)
+                             scaled_sources, take_config, track_loop, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource
 from .import_rig import rig_objects
@@ -185,10 +185,10 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
     ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
     ``cancel`` (a ``threading.Event``) is checked before each frame.  No bpy."""
     cams = inputs.work_cameras
-    cfg = with_pixel_scale(config, cams)
-    state = TakeResult(skel=skel, body=body, config=cfg)
     sources, plates = inputs.open()
     try:
+        cfg = take_config(config, cams, sources)
+        state = TakeResult(skel=skel, body=body, config=cfg)
         bgs = _backgrounds(inputs, sources, plates)
         yield from track_loop(Tracker(skel, body, cfg), state, scene_frames,
                               lambda f: inputs.read_images(sources, f), cams, bgs, pose0, plates=plates,

@@ -257,3 +257,22 @@ def test_gauss_newton_pushes_the_arm_out(model):
         d = pose.root_R.T @ (w - pose.root_t)
         return float(np.hypot(d[0], d[1]))
     assert off_axis(kin) > off_axis(sk.forward_kinematics(skel, pose)) + 0.03
+
+
+def test_every_tracker_tolerates_the_rest_overlaps(model):
+    """A Tracker pushes apart the same pairs however it was built (command line, Blender's
+    track job, the automatic start) and after its cones are re-sized: the rest pose's
+    overlaps (the generic hands in the thighs) are tolerated from the start."""
+    from markerless_mocap.core.tracker import Tracker, TrackerConfig
+    skel, body = model
+    kin = sk.forward_kinematics(skel, posed(skel))
+    t = Tracker(skel, body)
+    assert not t.collisions.residuals(kin, body)[0].any()
+    assert t.collisions.max_penetration(kin, body) == (0.0, None)
+    fat = body.copy()
+    fat.a = fat.a * 1.3
+    fat.b = fat.b * 1.3
+    t.set_body(fat)
+    assert not t.collisions.residuals(kin, fat)[0].any()
+    assert co.CollisionModel(fat).residuals(kin, fat)[0].any()          # untolerated, they would push
+    assert Tracker(skel, body, TrackerConfig(collisions=False)).collisions is None

@@ -240,3 +240,34 @@ def test_a_lost_first_frame_without_plates_is_reported(ready):
     assert job.done and job.error is None and job.lost == [ready.frame_start]
     assert len(job.warnings) == 1 and "no background plate" in job.warnings[0]
     assert job.warnings[0].startswith(f"frame {ready.frame_start}: the first pose is flagged lost")
+
+
+def test_blender_tracks_like_the_command_line(ready):
+    """The Blender track job and core.pipeline.track_frames (the command line's loop), given
+    the same cameras, footage, skeleton, cones and first pose, build the same tracker
+    (pixel tolerances, frame rate, tolerated rest-pose overlaps) and give the same poses."""
+    from markerless_mocap.core import pipeline as pl
+    from markerless_mocap.core.video import FrameSource
+    from markerless_mocap.operators import track as T
+    scene = ready
+    frames = [scene.frame_start, scene.frame_start + 1, scene.frame_start + 2]
+    job = T.make_job(scene, frames[0], frames[-1])
+    job.start()
+    job.wait(timeout=600)
+    assert job.done and job.error is None and job.frames == frames
+    inp = job.inputs
+    sources = [FrameSource(p) for p in inp.paths]
+    plates = [None if p is None else FrameSource(p) for p in inp.plates]
+    try:
+        idx = [inp.video_index(0, f) for f in frames]
+        assert all(inp.video_index(ci, f) == i for ci in range(len(sources)) for f, i in zip(frames, idx))
+        out = list(pl.track_frames(inp.cameras, sources, idx, plates=plates, config=job.config,
+                                   skel=job.skel, body=job.body.copy(), pose0=job.pose0,
+                                   work_actor_px=inp.work_actor_px))
+    finally:
+        for s in sources + [p for p in plates if p is not None]:
+            s.close()
+    state = out[-1][0]
+    assert state.config == T.take_config(job.config, inp.work_cameras, sources)
+    for pose_b, (_, _, res, _) in zip(job.poses, out):
+        np.testing.assert_allclose(pose_b.as_vector(), res.pose.as_vector(), atol=1e-9)

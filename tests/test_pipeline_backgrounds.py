@@ -39,6 +39,10 @@ def test_without_a_plate_the_background_is_learnt_over_the_whole_footage():
     nc = _Footage(300, known_length=False)
     pl.background_models(None, [nc], range(20, 30))
     assert min(nc.read_ix) == 20 and max(nc.read_ix) == 29
+    # ... given as a list (frames picked by hand, not a range)
+    nl = _Footage(300, known_length=False)
+    pl.background_models(None, [nl], [40, 12, 25])
+    assert min(nl.read_ix) == 12 and max(nl.read_ix) == 40 and len(set(nl.read_ix)) == 15
 
 
 def _res(lost):
