@@ -347,7 +347,7 @@ class ScaledSource:
         self.src.close()
 
 
-def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0):
+def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=True):
     """Open one FrameSource per camera and check that the footage is consistent.
 
     Parameters
@@ -363,7 +363,8 @@ def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0):
     Returns list[FrameSource] in camera order.  Raises FootageError naming the
     camera and the file for: missing / unreadable file, no frames, a camera with
     no footage, footage for an unknown camera, different frame counts or fps
-    across cameras, image size different from the camera's ``size``.
+    across cameras, image size different from the camera's ``size`` (unless
+    ``check_size`` is False: then reconcile them with :func:`fit_cameras_to_footage`).
     """
     if cameras is None:
         if isinstance(paths, dict):
@@ -403,7 +404,7 @@ def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0):
             sources.append(src)
             if src.frame_count <= 0:
                 raise FootageError(f"camera {name!r}: footage {src.path!r} has no frames")
-            if size is not None and tuple(src.size) != size:
+            if check_size and size is not None and tuple(src.size) != size:
                 raise FootageError(f"camera {name!r}: footage {src.path!r} is "
                                    f"{src.size[0]}x{src.size[1]} but the calibration says "
                                    f"{size[0]}x{size[1]}")
@@ -428,6 +429,88 @@ def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0):
             s.close()
         raise
     return sources
+
+
+#: footage at most this many pixels (and :data:`EDGE_SLACK_FRACTION` of the side) off its
+#: calibrated size in an axis, after any uniform resize, is taken as cropped or padded at
+#: its right / bottom edge: encoders round frame sizes to multiples of 8 or 16 (1920x1080
+#: calibrated, 1920x1088 encoded), and capture software trims a few columns off the sensor
+#: window
+EDGE_SLACK_PX = 16
+EDGE_SLACK_FRACTION = 0.03
+
+
+def _edge_slack(side):
+    return min(EDGE_SLACK_PX, EDGE_SLACK_FRACTION * side)
+
+
+def fit_camera_to_footage(cam, size, what="footage"):
+    """``(camera, note)``: ``cam`` (core.camera.Camera) describing images of ``size`` (w, h).
+
+    Real footage often disagrees with its calibration's image size.  In order:
+
+    * the same size (or the calibration has none): ``cam`` as it is (or with that size),
+      note None;
+    * the same picture at another resolution (a proxy, 1920x1080 calibrated, 960x540
+      footage): ``Camera.resized`` (focal lengths and principal point scaled);
+    * at most :data:`EDGE_SLACK_PX` pixels (and 3% of the side) off in each axis, after
+      such a resize if one is needed (960x544 from 1920x1080): cropped or padded at the right / bottom edge,
+      ``Camera.with_size`` (intrinsics kept: the pixels that remain are where they were).
+
+    ``note`` says what was done (camera, both sizes).  Anything else raises FootageError
+    naming the camera and both sizes (a portrait video for a landscape calibration: "is
+    it rotated?").
+    """
+    size = (int(size[0]), int(size[1]))
+    if cam.size is None:
+        return cam.with_size(size), None
+    cw, ch = (int(v) for v in cam.size)
+    if (cw, ch) == size:
+        return cam, None
+    w, h = size
+    head = f"camera {cam.name!r}: {what} is {w}x{h}, the calibration {cw}x{ch}"
+
+    def edge(c, how):
+        dw, dh = w - c.size[0], h - c.size[1]
+        if not (dw or dh):
+            return c, f"{head}: {how}"
+        off = " and ".join([f"{abs(dw)} px {'wider' if dw > 0 else 'narrower'}"] * bool(dw)
+                           + [f"{abs(dh)} px {'taller' if dh > 0 else 'shorter'}"] * bool(dh))
+        return c.with_size(size), (f"{head}: {how + '; then ' if how else ''}{off}, taken as cropped or "
+                                   f"padded at its right / bottom edge (the principal point kept)")
+
+    def near(nw, nh):
+        return abs(w - nw) <= _edge_slack(nw) and abs(h - nh) <= _edge_slack(nh)
+
+    if near(cw, ch):
+        return edge(cam, "")
+    fits = []
+    for s in (w / cw, h / ch):           # a uniform resize that matches one axis exactly
+        nw, nh = int(round(cw * s)), int(round(ch * s))
+        if 0.1 <= s <= 10 and near(nw, nh):
+            fits.append((abs(w - nw) + abs(h - nh), s, (nw, nh)))
+    if fits:
+        _, s, new = min(fits)
+        return edge(cam.resized(new), f"the intrinsics scaled by {s:.4g} (the same picture at another "
+                                      f"resolution)")
+    hint = ""
+    if abs(w / h - ch / cw) < 0.01 * ch / cw:
+        hint = ": is it rotated (portrait against landscape)?"
+    raise FootageError(f"{head}, and not the same picture resized, or cropped or padded by a few "
+                       f"pixels{hint}")
+
+
+def fit_cameras_to_footage(cameras, sources, what="footage"):
+    """``(cameras, notes)``: :func:`fit_camera_to_footage` for each camera and its source
+    (a FrameSource, ``.size``); ``notes`` lists what was done (empty when every size
+    matched)."""
+    out, notes = [], []
+    for cam, src in zip(cameras, sources):
+        c, note = fit_camera_to_footage(cam, src.size, what)
+        out.append(c)
+        if note:
+            notes.append(note)
+    return out, notes
 
 
 def parse_frame_range(text, n):

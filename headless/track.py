@@ -10,7 +10,10 @@ found, oriented and posed; with ``--init-joints`` the pose is fitted to the join
 the model's lengths).
 
 Videos (and plates) are in the order of the cameras in the calibration file, or given
-as ``NAME=PATH`` with the camera's name.  Frames are 0-based video frame indices,
+as ``NAME=PATH`` with the camera's name.  Footage whose image size is not the calibration's
+is fitted when it is the same picture at another resolution (the intrinsics scaled) or a
+few pixels cropped or padded at its right / bottom edge (codecs pad 1080 to 1088); what
+was done is printed as a warning and kept in ``report.json``, anything else is refused.  Frames are 0-based video frame indices,
 ``A:B`` half-open.  Everything is checked before anything is written; the outputs are
 written into a temporary folder and moved into DIR at the end, so a failure leaves no
 half-written output (and an existing DIR's other files untouched).
@@ -28,7 +31,7 @@ from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, 
                              working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
-from ..core.video import open_footage, parse_frame_range
+from ..core.video import fit_cameras_to_footage, open_footage, parse_frame_range
 
 HELP = "track a take (calibration + videos) and write .blend, BVH, TRC and a report"
 NEEDS_ADDON = True
@@ -112,9 +115,17 @@ def run(args):
         raise MocapInputError("--calib: one file, or two for an EasyMocap intri/extri pair")
     cameras = load_calibration(calib[0], extra=calib[1] if len(calib) > 1 else None, units=args.units)
     videos = _footage_arg(args.video, cameras, "video")
-    sources = open_footage(videos, cameras)
-    # sizes unknown in the calibration (EasyMocap) come from the footage
-    cameras = [c if c.size is not None else c.with_size(s.size) for c, s in zip(cameras, sources)]
+    sources = open_footage(videos, cameras, check_size=False)
+    # sizes unknown in the calibration (EasyMocap) come from the footage; footage at another
+    # resolution, or a few pixels cropped / padded, is fitted and said (fit_camera_to_footage)
+    try:
+        cameras, size_notes = fit_cameras_to_footage(cameras, sources)
+    except MocapInputError:
+        for s in sources:
+            s.close()
+        raise
+    for note in size_notes:
+        print(f"warning: {note}", file=sys.stderr, flush=True)
     plates = None
     if args.plate:
         pl = _footage_arg(args.plate, cameras, "plate")
@@ -168,6 +179,7 @@ def run(args):
         wall = time.perf_counter() - t0
         report = write_take_outputs(state, tmp, fps, cameras, cameras[0].size,
                                     extra_report={**init_report, "wall_seconds": wall,
+                                                  "warnings": size_notes + list(state.warnings),
                                                   "calibration": os.path.abspath(calib[0]),
                                                   "videos": [os.path.abspath(v) for v in videos]})
         if not args.no_blend:
@@ -182,7 +194,7 @@ def run(args):
             s.close()
     print(f"tracked {report['frames']} frames from {len(cameras)} cameras in {report['seconds_total']:.1f} s "
           f"({report['seconds_per_frame']:.2f} s/frame), lost: {report['lost'] or 'none'}")
-    for w in report.get("warnings", ()):
+    for w in report["warnings"][len(size_notes):]:       # the size notes were said at the start
         print(f"warning: {w}", file=sys.stderr)
     if "auto_init" in init_report:
         from ..core.autoinit import describe_start

@@ -4,7 +4,9 @@ Pick a take folder (its videos and image-sequence sub-folders) or several files.
 matched to a rig camera by name (the file name contains the camera name, e.g.
 ``take1_cam01.mp4`` -> ``cam01``), else, when the counts agree, by sorted order (reported).
 ``core.video.open_footage`` checks frame counts, fps and image sizes first; on any problem
-the operator reports it and the scene is left unchanged.  Then each footage becomes a Movie
+the operator reports it and the scene is left unchanged.  Footage at another resolution than
+its camera's calibration, or a few pixels cropped or padded, is fitted (the camera object
+follows the footage's size) and the report says what was done.  Then each footage becomes a Movie
 Clip shown as its camera's background image, its path and frame offset are stored in
 ``object.mocap`` (for the tracker), and the scene's fps and frame range follow the footage.
 """
@@ -44,9 +46,12 @@ def footage_paths(directory, filenames=()):
 def import_footage(scene, paths, fps=30.0):
     """Match ``paths`` to ``scene``'s rig cameras, check them and bind them.
 
-    Returns ``(mapping, how, sources_info)``: camera name -> path, "name" / "order", and a
-    list of ``(camera, frame_count, fps, (w, h))``.  Raises MocapInputError (FootageError)
-    before any change to the scene.
+    Returns ``(mapping, how, sources_info, size_notes)``: camera name -> path, "name" /
+    "order", a list of ``(camera, frame_count, fps, (w, h))`` and what was done to rig
+    cameras whose calibrated image size is not their footage's (the same picture at another
+    resolution, or a few pixels cropped / padded: ``core.video.fit_camera_to_footage``; the
+    camera objects are updated to the footage's size).  Raises MocapInputError
+    (FootageError) before any change to the scene.
     """
     objs = rig_objects(scene)
     if not objs:
@@ -54,14 +59,17 @@ def import_footage(scene, paths, fps=30.0):
     cams = rig_cameras.read_rig(objs, scene=scene)
     names = [c.name for c in cams]
     mapping, how = bfootage.match_footage(names, paths)
-    sources = video.open_footage({n: mapping[n] for n in names}, cams, fps=fps)
+    sources = video.open_footage({n: mapping[n] for n in names}, cams, fps=fps, check_size=False)
     try:
+        fitted, notes = video.fit_cameras_to_footage(cams, sources)
         info = [(n, s.frame_count, s.fps, tuple(s.size)) for n, s in zip(names, sources)]
+        if notes:
+            rig_cameras.sync_rig(scene, fitted)
         bfootage.bind_footage(scene, objs, mapping, sources)
     finally:
         for s in sources:
             s.close()
-    return mapping, how, info
+    return mapping, how, info, notes
 
 
 class MOCAP_OT_import_footage(bpy.types.Operator, ImportHelper):
@@ -97,7 +105,7 @@ class MOCAP_OT_import_footage(bpy.types.Operator, ImportHelper):
             directory = os.path.dirname(bpy.path.abspath(self.filepath))
         try:
             paths = footage_paths(directory, [f.name for f in self.files])
-            mapping, how, info = import_footage(context.scene, paths, fps=self.sequence_fps)
+            mapping, how, info, notes = import_footage(context.scene, paths, fps=self.sequence_fps)
         except MocapInputError as ex:
             self.report({'ERROR'}, str(ex))
             return {'CANCELLED'}
@@ -105,6 +113,8 @@ class MOCAP_OT_import_footage(bpy.types.Operator, ImportHelper):
             self.report({'WARNING'}, "File names do not name the cameras; matched by sorted "
                         "order: " + ", ".join("{} <- {}".format(n, os.path.basename(p))
                                               for n, p in mapping.items()))
+        for note in notes:
+            self.report({'WARNING'}, note)
         n, frames, fps, size = info[0]
         self.report({'INFO'}, "Footage for {} camera(s): {} frames at {:g} fps".format(
             len(info), frames, fps or 0.0))

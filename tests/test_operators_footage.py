@@ -99,10 +99,31 @@ def test_wrong_image_size_is_an_error(rig, tmp_path):
     take = tmp_path / "take"
     take.mkdir()
     _write_mp4(take / "camA.mp4", 5)
-    _write_mp4(take / "camB.mp4", 5, size=(32, 24))
-    with pytest.raises(RuntimeError, match="camB"):
+    _write_mp4(take / "camB.mp4", 5, size=(48, 64))         # portrait footage, landscape camera
+    with pytest.raises(RuntimeError, match="camB.*rotated"):
         bpy.ops.mocap.import_footage(directory=str(take))
     assert len(bpy.data.movieclips) == 0
+
+
+def test_a_proxy_at_half_resolution_fits_its_camera(rig, tmp_path):
+    """camB's footage is the calibrated picture at half resolution: the camera object is
+    updated to the footage's size (same view: K scaled as cv2.resize does), the other
+    camera is untouched, and the report says what was done."""
+    from markerless_mocap.blender import cameras as rc
+    from markerless_mocap.operators.import_footage import import_footage, footage_paths
+    before = {c.name: c for c in rc.read_rig(rig)}
+    take = tmp_path / "take"
+    take.mkdir()
+    _write_mp4(take / "camA.mp4", 5)
+    _write_mp4(take / "camB.mp4", 5, size=(W // 2, H // 2))
+    _, _, _, notes = import_footage(rig, footage_paths(str(take)))
+    assert len(notes) == 1 and "camB" in notes[0] and "scaled by 0.5" in notes[0]
+    after = {c.name: c for c in rc.read_rig(rig)}
+    assert after["camA"].size == (W, H) and np.allclose(after["camA"].K, before["camA"].K)
+    assert after["camB"].size == (W // 2, H // 2)
+    np.testing.assert_allclose(after["camB"].K, before["camB"].resized((W // 2, H // 2)).K, atol=1e-4)
+    np.testing.assert_allclose(after["camB"].R, before["camB"].R, atol=1e-6)
+    assert bpy.data.objects["camB"].mocap.footage_path == str(take / "camB.mp4")
 
 
 def test_selected_files_and_sorted_order_fallback(rig, tmp_path):

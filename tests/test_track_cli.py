@@ -188,3 +188,32 @@ def test_without_plates_a_still_actor_is_reported(tracked, tmp_path):
     w = rep["warnings"][0]
     assert w.startswith("frame 0: the first pose is flagged lost") and "no background plate" in w
     assert f"warning: {w}" in r.stderr
+
+
+def test_footage_at_another_size_than_calibrated_is_fitted_and_said(tracked, tmp_path):
+    """A calibration made at twice the footage's resolution (cam01: the footage is a proxy)
+    and one whose window is 8 px shorter than the encoded frames (cam03: codec padding)
+    track like the matching calibration, and the report and stderr say what was done; a
+    size that is neither is refused, naming the camera."""
+    from markerless_mocap.core.calib_io import load_calibration, save_toml
+    cams = load_calibration(os.path.join(TAKE, "calib.toml"))
+    odd = [c.resized((1600, 1200)) if c.name == "cam01" else c.with_size((800, 592)) if c.name == "cam03" else c
+           for c in cams]
+    save_toml(odd, tmp_path / "odd.toml")
+    args = track_args(tmp_path / "out", extra=("--no-blend",))
+    args[args.index("--calib") + 1] = str(tmp_path / "odd.toml")
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "warning: camera 'cam01': footage is 800x600, the calibration 1600x1200" in r.stderr
+    assert "warning: camera 'cam03'" in r.stderr and "8 px taller" in r.stderr
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert len(rep["warnings"]) == 2 and "scaled by 0.5" in rep["warnings"][0]
+    est = read_trc(str(tmp_path / "out" / "take.trc"))["positions"]
+    ref = read_trc(str(tracked / "take.trc"))["positions"]
+    assert np.abs(est - ref).max() < 1e-3
+    save_toml([c.with_size((640, 600)) if c.name == "cam02" else c for c in cams], tmp_path / "bad.toml")
+    args[args.index("--calib") + 1] = str(tmp_path / "bad.toml")
+    args[args.index("--out") + 1] = str(tmp_path / "bad")
+    r = cli(*args)
+    assert r.returncode == 2 and "camera 'cam02': footage is 800x600, the calibration 640x600" in r.stderr
+    assert not (tmp_path / "bad").exists()

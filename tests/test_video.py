@@ -242,3 +242,55 @@ def test_parse_frame_range():
                      ("3:3", "empty")]:
         with pytest.raises(MocapInputError, match=msg):
             parse_frame_range(bad, 10)
+
+
+def _calibrated(size=(1920, 1080)):
+    from markerless_mocap.core.camera import Camera, rodrigues
+    w, h = size
+    K = [[1400.0, 0.0, w / 2 - 3.2], [0.0, 1398.0, h / 2 + 4.1], [0.0, 0.0, 1.0]]
+    return Camera("cam07", K, (-0.12, 0.05, 0.001, -0.0007, 0.0), rodrigues([0.1, -0.3, 0.05]),
+                  [0.2, -0.1, 5.0], size)
+
+
+def _world_points(cam, n=50):
+    rng = np.random.default_rng(3)
+    Xc = np.column_stack([rng.uniform(-1, 1, n), rng.uniform(-0.6, 0.6, n), rng.uniform(3, 7, n)])
+    return (Xc - cam.t) @ cam.R
+
+
+def test_footage_of_another_size_is_fitted_and_said():
+    """Real footage and its calibration disagree on the image size: a proxy at another
+    resolution is the same picture (a world point lands where cv2.resize puts its pixel);
+    a few pixels off (codec padding to 16, a trimmed sensor window) are cropped or padded
+    at the right / bottom edge (pixels stay where they were); the note says which."""
+    cam = _calibrated()
+    X = _world_points(cam)
+    uv = cam.project(X)
+    same, note = video.fit_camera_to_footage(cam, (1920, 1080))
+    assert same is cam and note is None
+    half, note = video.fit_camera_to_footage(cam, (960, 540))
+    assert half.size == (960, 540) and "scaled by 0.5" in note and "cam07" in note
+    np.testing.assert_allclose(half.project(X), (uv + 0.5) * 0.5 - 0.5, atol=1e-9)
+    for size, words in (((1920, 1088), "8 px taller"), ((1912, 1080), "8 px narrower"),
+                        ((1904, 1071), "16 px narrower and 9 px shorter")):
+        c, note = video.fit_camera_to_footage(cam, size)
+        assert c.size == size and words in note and "right / bottom edge" in note, note
+        np.testing.assert_allclose(c.project(X), uv, atol=1e-9)
+    both, note = video.fit_camera_to_footage(cam, (960, 544))       # a proxy, padded to 16
+    assert both.size == (960, 544) and "scaled by 0.5" in note and "4 px taller" in note
+    np.testing.assert_allclose(both.project(X), (uv + 0.5) * 0.5 - 0.5, atol=1e-9)
+    import dataclasses
+    blind, note = video.fit_camera_to_footage(dataclasses.replace(cam, size=None), (640, 480))  # EasyMocap
+    assert blind.size == (640, 480) and note is None
+    with pytest.raises(FootageError, match=r"cam07.*1080x1920.*1920x1080.*rotated"):
+        video.fit_camera_to_footage(cam, (1080, 1920))
+    with pytest.raises(FootageError, match=r"cam07.*1280x1024.*1920x1080") as e:
+        video.fit_camera_to_footage(cam, (1280, 1024))
+    assert "rotated" not in str(e.value)
+    small = cam.resized((640, 360))                                   # 360 encoded as 368
+    assert video.fit_camera_to_footage(small, (640, 368))[0].size == (640, 368)
+    with pytest.raises(FootageError, match="rotated"):                # the slack is 3% of a side at most
+        video.fit_camera_to_footage(cam.resized((64, 48)), (48, 64))
+    cams, notes = video.fit_cameras_to_footage([cam, cam], [SimpleNamespace(size=(1920, 1080)),
+                                                            SimpleNamespace(size=(960, 540))])
+    assert cams[0] is cam and cams[1].size == (960, 540) and len(notes) == 1
