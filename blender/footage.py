@@ -162,12 +162,14 @@ def camera_name(obj):
     return obj.name if name is None else str(name)
 
 
-def bind_footage(scene, cam_objects, mapping, sources, offsets=None, alpha=1.0):
+def bind_footage(scene, cam_objects, mapping, sources, offsets=None, alpha=1.0, frame_count=None):
     """Bind checked footage to the rig cameras.
 
     ``cam_objects`` list of camera objects (rig order), ``mapping`` camera name -> path,
     ``sources`` the ``core.video.FrameSource`` list from ``open_footage`` (same order),
-    ``offsets`` optional dict name -> frame offset (default: keep the camera's).
+    ``offsets`` optional dict name -> frame offset (default: keep the camera's),
+    ``frame_count`` the scene frames the footage covers (default: the first camera's
+    length; footage of different lengths: ``core.video.common_frames``' end).
     Returns the list of Movie Clips.
     """
     clips = []
@@ -186,7 +188,7 @@ def bind_footage(scene, cam_objects, mapping, sources, offsets=None, alpha=1.0):
         clips.append(clip)
     if sources:
         fps = next((s.fps for s in sources if s.fps), None)
-        n = sources[0].frame_count
+        n = sources[0].frame_count if frame_count is None else int(frame_count)
         set_scene_timing(scene, fps, n)
         scene.mocap.footage_fps = float(fps or 0.0)
         scene.mocap.footage_frames = int(n)

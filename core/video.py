@@ -347,7 +347,8 @@ class ScaledSource:
         self.src.close()
 
 
-def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=True):
+def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=True,
+                  same_length=True):
     """Open one FrameSource per camera and check that the footage is consistent.
 
     Parameters
@@ -363,7 +364,8 @@ def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=T
     Returns list[FrameSource] in camera order.  Raises FootageError naming the
     camera and the file for: missing / unreadable file, no frames, a camera with
     no footage, footage for an unknown camera, different frame counts or fps
-    across cameras, image size different from the camera's ``size`` (unless
+    across cameras (unless ``same_length`` is False: then align them with
+    :func:`common_frames`), image size different from the camera's ``size`` (unless
     ``check_size`` is False: then reconcile them with :func:`fit_cameras_to_footage`).
     """
     if cameras is None:
@@ -411,7 +413,7 @@ def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=T
         if sources:
             ref_name, ref = names[0], sources[0]
             for name, src in zip(names[1:], sources[1:]):
-                if src.frame_count != ref.frame_count:
+                if same_length and src.frame_count != ref.frame_count:
                     raise FootageError(
                         f"camera {name!r}: footage {src.path!r} has {src.frame_count} "
                         f"frames but camera {ref_name!r} ({ref.path!r}) has "
@@ -429,6 +431,81 @@ def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=T
             s.close()
         raise
     return sources
+
+
+class OffsetSource:
+    """Frames ``offset .. offset + frame_count - 1`` of ``src`` as frames ``0 ..
+    frame_count - 1`` (a camera that started recording ``offset`` frames before the
+    take's first frame).  Passes ``size``, ``fps`` and ``path`` through; ``close()``
+    closes the source."""
+
+    def __init__(self, src, offset, frame_count):
+        self.src, self.offset, self.frame_count = src, int(offset), int(frame_count)
+        self.size = src.size
+        self.fps = getattr(src, "fps", None)
+        self.path = getattr(src, "path", None)
+
+    def read(self, i):
+        if not 0 <= i < self.frame_count:
+            raise FootageError(f"{self.path}: take frame {i} is outside the {self.frame_count} frames "
+                               f"every camera has")
+        return self.src.read(int(i) + self.offset)
+
+    def close(self):
+        self.src.close()
+
+
+#: footage lengths further apart than this fraction of the longest, with no frame offset
+#: given, are refused: more likely a wrong file (a 5-frame plate given as a camera's video)
+#: than cameras stopped a few frames apart
+MAX_LENGTH_MISMATCH = 0.10
+
+
+def common_frames(names, counts, offsets=None, how="give each camera's frame offset"):
+    """``(lo, hi, note)``: the take frames ``lo <= f < hi`` that every camera has, when
+    camera ``c``'s footage frame ``f + offsets[c]`` is take frame ``f`` (offsets default
+    0: the footage starts together), and a note when the cameras' lengths differ.
+
+    ``names``, ``counts`` (frames per camera), ``offsets`` (ints, any sign) in camera
+    order.  Raises FootageError naming the cameras when no frame is common, or when no
+    offset is given and the lengths are more than :data:`MAX_LENGTH_MISMATCH` apart
+    (the message ends with ``how`` offsets are given).
+    """
+    counts = [int(n) for n in counts]
+    given = offsets is not None and any(int(o) for o in offsets)
+    offsets = [int(o) for o in offsets] if offsets is not None else [0] * len(counts)
+    if not counts:
+        return 0, 0, None
+    a, b = int(np.argmax(counts)), int(np.argmin(counts))
+    if not given and counts[a] - counts[b] > MAX_LENGTH_MISMATCH * counts[a]:
+        raise FootageError(f"camera {names[b]!r} has {counts[b]} frames but camera {names[a]!r} has "
+                           f"{counts[a]}: is it the right file?  If the cameras started recording "
+                           f"at different times, {how}")
+    lo = max(max(-o for o in offsets), 0)
+    hi = min(n - o for n, o in zip(counts, offsets))
+    if hi <= lo:
+        raise FootageError("no frame is in every camera's footage with these offsets: " + ", ".join(
+            f"{n} {c} frames from {o:+d}" for n, c, o in zip(names, counts, offsets)))
+    ends = {n - o for n, o in zip(counts, offsets)}
+    note = None
+    if len(ends) > 1 or lo > 0:
+        note = ("the footage lengths differ (" + ", ".join(
+            f"{n} {c}" + (f" from frame {o}" if o else "") for n, c, o in zip(names, counts, offsets))
+            + f"): the take is the {hi - lo} frames every camera has")
+    return lo, hi, note
+
+
+def align_footage(names, sources, offsets=None, how="give each camera's frame offset"):
+    """``(sources, note)``: each FrameSource seen from the take's first common frame
+    (:func:`common_frames`; offsets >= 0), all ``hi - lo`` frames long."""
+    offsets = list(offsets) if offsets is not None else [0] * len(sources)
+    if any(int(o) < 0 for o in offsets):
+        raise FootageError("frame offsets count the frames a camera recorded before the take starts: "
+                           "give 0 or more")
+    lo, hi, note = common_frames(names, [s.frame_count for s in sources], offsets, how)
+    if note is None and not any(offsets):
+        return list(sources), None
+    return [OffsetSource(s, lo + int(o), hi - lo) for s, o in zip(sources, offsets)], note
 
 
 #: footage at most this many pixels (and :data:`EDGE_SLACK_FRACTION` of the side) off its

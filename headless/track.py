@@ -10,7 +10,10 @@ found, oriented and posed; with ``--init-joints`` the pose is fitted to the join
 the model's lengths).
 
 Videos (and plates) are in the order of the cameras in the calibration file, or given
-as ``NAME=PATH`` with the camera's name.  Footage whose image size is not the calibration's
+as ``NAME=PATH`` with the camera's name.  Footage lengths may differ by a few frames (the
+take is the frames every camera has, said as a warning); cameras that started recording at
+different times are aligned with ``--offset NAME=K`` (camera NAME's frame K is the take's
+frame 0).  Footage whose image size is not the calibration's
 is fitted when it is the same picture at another resolution (the intrinsics scaled) or a
 few pixels cropped or padded at its right / bottom edge (codecs pad 1080 to 1088); what
 was done is printed as a warning and kept in ``report.json``, anything else is refused.  Frames are 0-based video frame indices,
@@ -31,7 +34,7 @@ from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, 
                              working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
-from ..core.video import fit_cameras_to_footage, open_footage, parse_frame_range
+from ..core.video import align_footage, fit_cameras_to_footage, open_footage, parse_frame_range
 
 HELP = "track a take (calibration + videos) and write .blend, BVH, TRC and a report"
 NEEDS_ADDON = True
@@ -44,7 +47,11 @@ def add_arguments(p):
                    help="footage per camera, in calibration order or NAME=PATH")
     p.add_argument("--plate", action="append", default=None, metavar="[NAME=]PATH",
                    help="empty-room plate per camera (optional; else the background is learnt from the take)")
-    p.add_argument("--frames", default=None, metavar="A:B", help="0-based half-open frame range")
+    p.add_argument("--offset", action="append", default=None, metavar="NAME=K",
+                   help="camera NAME started recording K frames before the take: its frame K is the "
+                        "take's frame 0 (repeat per camera; others 0).  Footage lengths may then differ")
+    p.add_argument("--frames", default=None, metavar="A:B",
+                   help="0-based half-open range of take frames (those every camera has)")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--init-joints", metavar="FILE", help='JSON {"frame": 0, "units": "m", "joints": {...}}')
     g.add_argument("--init", choices=("auto",), help="automatic initialisation")
@@ -99,6 +106,26 @@ def _footage_arg(values, cameras, what):
     return list(values)
 
 
+def _offsets_arg(values, cameras):
+    """Per-camera frame offsets (camera order) from ``--offset NAME=K`` items (None: none given)."""
+    if not values:
+        return None
+    names = [c.name for c in cameras]
+    off = dict.fromkeys(names, 0)
+    for v in values:
+        k, sep, n = v.partition("=")
+        if not sep or k not in off:
+            raise MocapInputError(f"--offset {v}: expected NAME=K with NAME one of {', '.join(names)}")
+        try:
+            off[k] = int(n)
+        except ValueError:
+            raise MocapInputError(f"--offset {v}: K must be a whole number of frames") from None
+        if off[k] < 0:
+            raise MocapInputError(f"--offset {v}: K counts the frames camera {k} recorded before the take "
+                                  f"(0 or more: give the later cameras 0)")
+    return [off[n] for n in names]
+
+
 def _config(args):
     return config_from_switches(oriented_edges=getattr(args, "oriented_edges", False),
                                 collisions=not getattr(args, "no_collisions", False),
@@ -115,15 +142,20 @@ def run(args):
         raise MocapInputError("--calib: one file, or two for an EasyMocap intri/extri pair")
     cameras = load_calibration(calib[0], extra=calib[1] if len(calib) > 1 else None, units=args.units)
     videos = _footage_arg(args.video, cameras, "video")
-    sources = open_footage(videos, cameras, check_size=False)
+    offsets = _offsets_arg(getattr(args, "offset", None), cameras)
+    sources = open_footage(videos, cameras, check_size=False, same_length=False)
     # sizes unknown in the calibration (EasyMocap) come from the footage; footage at another
-    # resolution, or a few pixels cropped / padded, is fitted and said (fit_camera_to_footage)
+    # resolution, or a few pixels cropped / padded, is fitted and said (fit_camera_to_footage);
+    # lengths that differ a little, or by the given offsets, are aligned (align_footage)
     try:
         cameras, size_notes = fit_cameras_to_footage(cameras, sources)
+        sources, length_note = align_footage([c.name for c in cameras], sources, offsets,
+                                             how="give --offset NAME=K for each camera that started early")
     except MocapInputError:
         for s in sources:
             s.close()
         raise
+    size_notes += [length_note] if length_note else []
     for note in size_notes:
         print(f"warning: {note}", file=sys.stderr, flush=True)
     plates = None
@@ -146,6 +178,7 @@ def run(args):
         raise MocapInputError(f"--work-actor-px {work}: give a positive number of pixels, or 0 for full resolution")
     work_cams = working_cameras(cameras, work)[0]
     init_report = {"working_resolution": [list(c.size) for c in work_cams],
+                   "frame_offsets": dict(zip([c.name for c in cameras], offsets or [0] * len(cameras))),
                    "actor_height_px": actor_heights_px(cameras), "pixel_scale": pixel_scale(work_cams)}
     actor = None
     config = _config(args)

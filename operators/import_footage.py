@@ -8,7 +8,9 @@ the operator reports it and the scene is left unchanged.  Footage at another res
 its camera's calibration, or a few pixels cropped or padded, is fitted (the camera object
 follows the footage's size) and the report says what was done.  Then each footage becomes a Movie
 Clip shown as its camera's background image, its path and frame offset are stored in
-``object.mocap`` (for the tracker), and the scene's fps and frame range follow the footage.
+``object.mocap`` (for the tracker), and the scene's fps and frame range follow the footage
+(lengths may differ by a few frames: the range is the frames every camera has, with the
+cameras' frame offsets).
 """
 import os
 
@@ -46,11 +48,14 @@ def footage_paths(directory, filenames=()):
 def import_footage(scene, paths, fps=30.0):
     """Match ``paths`` to ``scene``'s rig cameras, check them and bind them.
 
-    Returns ``(mapping, how, sources_info, size_notes)``: camera name -> path, "name" /
-    "order", a list of ``(camera, frame_count, fps, (w, h))`` and what was done to rig
-    cameras whose calibrated image size is not their footage's (the same picture at another
-    resolution, or a few pixels cropped / padded: ``core.video.fit_camera_to_footage``; the
-    camera objects are updated to the footage's size).  Raises MocapInputError
+    Returns ``(mapping, how, sources_info, notes)``: camera name -> path, "name" /
+    "order", a list of ``(camera, frame_count, fps, (w, h))`` and what the user should
+    know: rig cameras whose calibrated image size is not their footage's (the same picture
+    at another resolution, or a few pixels cropped / padded:
+    ``core.video.fit_camera_to_footage``; the camera objects follow the footage's size),
+    footage lengths that differ (the scene range is the frames every camera has, with the
+    cameras' frame offsets: ``core.video.common_frames``; lengths more than 10% apart with
+    no offset set are refused).  Raises MocapInputError
     (FootageError) before any change to the scene.
     """
     objs = rig_objects(scene)
@@ -59,13 +64,18 @@ def import_footage(scene, paths, fps=30.0):
     cams = rig_cameras.read_rig(objs, scene=scene)
     names = [c.name for c in cams]
     mapping, how = bfootage.match_footage(names, paths)
-    sources = video.open_footage({n: mapping[n] for n in names}, cams, fps=fps, check_size=False)
+    sources = video.open_footage({n: mapping[n] for n in names}, cams, fps=fps, check_size=False,
+                                 same_length=False)
     try:
         fitted, notes = video.fit_cameras_to_footage(cams, sources)
+        _, end, length_note = video.common_frames(
+            names, [s.frame_count for s in sources], [int(o.mocap.frame_offset) for o in objs],
+            how="set their Frame Offset (Footage panel) and import again")
+        notes += [length_note] if length_note else []
         info = [(n, s.frame_count, s.fps, tuple(s.size)) for n, s in zip(names, sources)]
         if notes:
             rig_cameras.sync_rig(scene, fitted)
-        bfootage.bind_footage(scene, objs, mapping, sources)
+        bfootage.bind_footage(scene, objs, mapping, sources, frame_count=end)
     finally:
         for s in sources:
             s.close()

@@ -80,8 +80,26 @@ def test_mismatched_frame_counts_name_the_camera_and_change_nothing(rig, tmp_pat
     before = _state(rig)
     with pytest.raises(RuntimeError) as info:
         bpy.ops.mocap.import_footage(directory=str(take))
-    assert "camB" in str(info.value) and "frames" in str(info.value)
+    assert "camB" in str(info.value) and "frames" in str(info.value) and "Frame Offset" in str(info.value)
     assert _state(rig) == before
+    bpy.data.objects["camA"].mocap.frame_offset = 2       # camA started 2 frames early: accepted
+    assert bpy.ops.mocap.import_footage(directory=str(take)) == {'FINISHED'}
+    assert rig.frame_end - rig.frame_start + 1 == 4
+
+
+def test_footage_a_few_frames_shorter_sets_the_common_range(rig, tmp_path):
+    """camB stopped 1 frame before camA (of 12): imported, the scene range is the 11 frames
+    both have, the report says so; each camera keeps its own length for the tracker."""
+    from markerless_mocap.operators.import_footage import import_footage, footage_paths
+    take = tmp_path / "take"
+    take.mkdir()
+    _write_mp4(take / "camA.mp4", 12)
+    _write_mp4(take / "camB.mp4", 11)
+    _, _, _, notes = import_footage(rig, footage_paths(str(take)))
+    assert len(notes) == 1 and "camA 12, camB 11" in notes[0] and "11 frames every camera has" in notes[0]
+    assert rig.frame_end - rig.frame_start + 1 == 11
+    assert bpy.data.objects["camA"].mocap.footage_frames == 12
+    assert bpy.data.objects["camB"].mocap.footage_frames == 11
 
 
 def test_mismatched_fps_is_an_error(rig, tmp_path):

@@ -114,7 +114,7 @@ def test_mismatched_frame_counts_name_the_camera(tmp_path):
     vids[1] = os.path.join(TAKE, "plates", "cam02.mp4")     # 5 frames instead of 40
     r = cli(*track_args(tmp_path / "out", videos=vids))
     assert r.returncode == 2
-    assert "cam02" in r.stderr
+    assert "'cam02' has 5 frames but camera 'cam01' has 40" in r.stderr and "--offset NAME=K" in r.stderr
 
 
 def test_joints_outside_every_view_are_refused(tmp_path):
@@ -217,3 +217,33 @@ def test_footage_at_another_size_than_calibrated_is_fitted_and_said(tracked, tmp
     r = cli(*args)
     assert r.returncode == 2 and "camera 'cam02': footage is 800x600, the calibration 640x600" in r.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_cameras_that_started_early_are_aligned_by_offset(tracked, tmp_path):
+    """cam02 started recording 3 frames before the others (its footage: 3 other frames,
+    then the take, as a lossless image sequence): with --offset cam02=3 the take tracks as
+    the synchronised one; without, the lengths (43 / 40) are close enough to be taken as
+    starting together, which a warning says."""
+    import cv2
+    from markerless_mocap.core.video import FrameSource
+    seq = tmp_path / "cam02_early"
+    seq.mkdir()
+    src = FrameSource(os.path.join(TAKE, "videos", "cam02.mp4"))
+    frames = [src.read(i) for i in range(src.frame_count)]
+    src.close()
+    for i, img in enumerate([frames[-1], frames[-2], frames[-3]] + frames):
+        cv2.imwrite(str(seq / f"f{i:04d}.png"), img)          # BGR both ways: the same pixels
+    vids = [os.path.join(TAKE, "videos", f"{c}.mp4") if c != "cam02" else str(seq) for c in CAMS]
+    r = cli(*track_args(tmp_path / "out", videos=vids, extra=("--no-blend", "--offset", "cam02=3")))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "warning" not in r.stderr          # the offsets line the footage up: nothing to say
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert rep["frame_offsets"] == {"cam01": 0, "cam02": 3, "cam03": 0, "cam05": 0}
+    est = read_trc(str(tmp_path / "out" / "take.trc"))["positions"]
+    ref = read_trc(str(tracked / "take.trc"))["positions"]
+    assert np.abs(est - ref).max() < 1e-3
+    r = cli(*track_args(tmp_path / "off", videos=vids, extra=("--no-blend", "--frames", "0:1")))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "warning: the footage lengths differ (cam01 40, cam02 43, cam03 40, cam05 40)" in r.stderr
+    r = cli(*track_args(tmp_path / "bad", videos=vids, extra=("--offset", "cam09=3")))
+    assert r.returncode == 2 and "cam09" in r.stderr and not (tmp_path / "bad").exists()

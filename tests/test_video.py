@@ -294,3 +294,42 @@ def test_footage_of_another_size_is_fitted_and_said():
     cams, notes = video.fit_cameras_to_footage([cam, cam], [SimpleNamespace(size=(1920, 1080)),
                                                             SimpleNamespace(size=(960, 540))])
     assert cams[0] is cam and cams[1].size == (960, 540) and len(notes) == 1
+
+
+def test_footage_lengths_are_aligned_or_refused():
+    """Cameras stopped a few frames apart: the take is the frames all have (said); lengths
+    far apart without offsets: refused as a likely wrong file, saying how to give offsets;
+    with offsets, camera c's frame f + offset is take frame f."""
+    names = ["cam01", "cam02", "cam03"]
+    assert video.common_frames(names, [40, 40, 40]) == (0, 40, None)
+    lo, hi, note = video.common_frames(names, [40, 38, 41])
+    assert (lo, hi) == (0, 38) and "cam02 38" in note and "the 38 frames every camera has" in note
+    with pytest.raises(FootageError, match=r"'cam02' has 5 frames but camera 'cam01' has 40.*--offset"):
+        video.common_frames(["cam01", "cam02"], [40, 5], how="give --offset NAME=K")
+    lo, hi, note = video.common_frames(names, [100, 60, 75], [40, 0, 12])
+    assert (lo, hi) == (0, 60) and "cam01 100 from frame 40" in note
+    assert video.common_frames(names, [10, 10, 10], [0, 3, -2])[:2] == (2, 7)
+    with pytest.raises(FootageError, match="no frame is in every camera's footage"):
+        video.common_frames(names, [10, 10, 10], [0, 12, 0])
+
+    class Src:
+        def __init__(self, n):
+            self.frame_count, self.size, self.fps, self.path, self.reads = n, (4, 3), 30.0, f"v{n}", []
+
+        def read(self, i):
+            assert 0 <= i < self.frame_count
+            self.reads.append(i)
+            return i
+
+        def close(self):
+            pass
+
+    srcs = [Src(100), Src(60), Src(75)]
+    out, note = video.align_footage(names, srcs, [40, 0, 12])
+    assert [s.frame_count for s in out] == [60] * 3 and [s.read(5) for s in out] == [45, 5, 17]
+    with pytest.raises(FootageError, match="outside the 60 frames"):
+        out[0].read(60)
+    same, note = video.align_footage(names, [Src(40), Src(40), Src(40)])
+    assert note is None and all(isinstance(s, Src) for s in same)
+    with pytest.raises(FootageError, match="0 or more"):
+        video.align_footage(names, srcs, [0, -1, 0])
