@@ -1,6 +1,6 @@
 """Benchmark: accuracy and speed of the tracker on the studio's synthetic takes.
 
-    python bench/bench.py [--motions arms,walk,kick] [--cameras 4,6] [--resolution 800x600]
+    python bench/bench.py [--motions arms,walk,kick] [--cameras 4,6 | --camera-sets '1,3,5;1,2'] [--resolution 800x600]
                           [--frames 40] [--cache cache/takes] [--json out/bench.json]
 
 For each motion a 6-camera take is rendered once (cached, cameras every 60 degrees on a
@@ -114,6 +114,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", default="arms,walk,kick")
     ap.add_argument("--cameras", default="4,6")
+    ap.add_argument("--camera-sets", default=None, metavar="SETS",
+                    help="instead of --cameras: subsets of the 6-camera ring by camera number (60 degrees "
+                         "apart), ';'-separated, e.g. '1,3,5;1,2,3;1,2;1,3' for the fewer-cameras rows")
     ap.add_argument("--resolution", default="800x600")
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--cache", default=os.path.join(ROOT, "cache", "takes"))
@@ -139,12 +142,16 @@ def main(argv=None):
     rows = []
     for motion in a.motions.split(","):
         take = ensure_take(a.cache, motion, res, a.frames)
-        for nc in (int(v) for v in a.cameras.split(",")):
-            idx = SUBSET4 if nc == 4 else tuple(range(nc))
+        if a.camera_sets:
+            sets = [tuple(int(v) - 1 for v in t.split(",")) for t in a.camera_sets.split(";")]
+        else:
+            sets = [SUBSET4 if nc == 4 else tuple(range(nc)) for nc in (int(v) for v in a.cameras.split(","))]
+        for idx in sets:
+            nc = len(idx)
             s = run_one(take, idx)
-            s["motion"] = motion
+            s["motion"] = motion if not a.camera_sets else f"{motion} (cameras {', '.join(str(i + 1) for i in idx)})"
             rows.append(s)
-            print(f"{motion:5s} {nc} cams {res[0]}x{res[1]}: MPJPE {s['mpjpe_mm']:6.1f} mm, offset-removed "
+            print(f"{s['motion']:5s} {nc} cams {res[0]}x{res[1]}: MPJPE {s['mpjpe_mm']:6.1f} mm, offset-removed "
                   f"{s['mpjpe_offset_removed_mm']:6.1f} mm, wrists/ankles {s['wrist_ankle_mm']:6.1f} mm, "
                   f"angles {s['angle_error_deg']:5.1f} deg, tracked {100 * s['tracked_fraction']:5.1f}%, "
                   f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
