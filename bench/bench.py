@@ -50,8 +50,12 @@ def open_take(take, cam_idx=None):
     cams = load_calibration(os.path.join(take, "calib.toml"))
     if cam_idx is not None:
         cams = [cams[i] for i in cam_idx]
-    src = open_footage([os.path.join(take, "videos", f"{c.name}.mp4") for c in cams], cams)
-    plates = [FrameSource(os.path.join(take, "plates", f"{c.name}.mp4")) for c in cams]
+    def footage(kind, name):          # a studio video, or a re-photographed image sequence
+        p = os.path.join(take, kind, f"{name}.mp4")
+        return p if os.path.exists(p) else os.path.join(take, kind, name)
+
+    src = open_footage([footage("videos", c.name) for c in cams], cams)
+    plates = [FrameSource(footage("plates", c.name)) for c in cams]
     gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"]
     return cams, src, plates, gt
 
@@ -128,6 +132,9 @@ def main(argv=None):
     ap.add_argument("--hires", action="store_true",
                     help="also the kick rendered at 1600x1200 (4 cameras; about 14 minutes to render once), "
                          "at full resolution and resized so that the actor is 400 px tall")
+    ap.add_argument("--lenses", action="store_true",
+                    help="also the 4-camera arms take re-photographed through fisheye lenses (OpenCV's model, "
+                         "focal x0.75) and, for the same actor size in pixels, through pinholes of focal x0.75")
     ap.add_argument("--auto", action="store_true",
                     help="--init auto on takes whose actor differs from the generic model")
     ap.add_argument("--calibrate-frame", type=int, default=None, metavar="F",
@@ -168,6 +175,25 @@ def main(argv=None):
                 rows.append(s)
                 print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
                       f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
+    if a.lenses:
+        import dataclasses
+        from markerless_mocap.studio.lens import fisheye_twin, rephotograph_take
+
+        def pinhole(c):
+            K = c.K.copy()
+            K[:2, :2] *= 0.75
+            return dataclasses.replace(c, K=K)
+
+        take = ensure_take(a.cache, "arms", res, a.frames)
+        for name, lens in (("fisheye", fisheye_twin), ("pinhole", pinhole)):
+            d = os.path.join(a.cache, f"arms_6cam_{res[0]}x{res[1]}_{a.frames}f_{name}075")
+            if not os.path.isfile(os.path.join(d, "calib.toml")):
+                rephotograph_take(take, d, lens=lens)
+            s = run_one(d, SUBSET4)
+            s["motion"] = f"arms (re-photographed: {name}, focal x0.75)"
+            rows.append(s)
+            print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
+                  f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
     if a.hires:
         take = ensure_take(a.cache, "kick", (1600, 1200), a.frames, n_cameras=4)
         for work in (0, 400):

@@ -9,7 +9,9 @@ survives save / load and is available to the tracker:
 ``mocap_name``       camera name (the key used to match on re-import)
 ``mocap_index``      position in the calibration (read_rig keeps this order)
 ``mocap_K``          9 floats, row-major K (double precision)
-``mocap_dist``       5 floats k1 k2 p1 p2 k3 (Blender has no distortion)
+``mocap_dist``       5 floats k1 k2 p1 p2 k3 (Blender has no distortion); 4 (k1..k4) for
+                     a fisheye lens
+``mocap_fisheye``    1 for OpenCV's fisheye lens model (core.camera), absent or 0 otherwise
 ``mocap_size``       [width, height] pixels of this camera's footage
 ``mocap_pixel_aspect`` [x, y] pixel aspect this camera needs
 ``mocap_R``, ``mocap_t``  world -> camera pose as synced (double precision)
@@ -103,6 +105,7 @@ def _apply(obj, cam, index):
     data["mocap_index"] = int(index)
     data["mocap_K"] = [float(v) for v in cam.K.ravel()]
     data["mocap_dist"] = [float(v) for v in cam.dist]
+    data["mocap_fisheye"] = int(cam.fisheye)
     data["mocap_size"] = [int(cam.size[0]), int(cam.size[1])]
     data["mocap_pixel_aspect"] = [p["pixel_aspect_x"], p["pixel_aspect_y"]]
     data["mocap_R"] = [float(v) for v in cam.R.ravel()]
@@ -213,10 +216,11 @@ def _read_one(obj, scene):
         if (np.abs(Rs - R).max() <= R_TOL
                 and np.linalg.norm(Cs - C) <= T_TOL_M + 1e-6 * np.linalg.norm(Cs)):
             R, t = Rs, ts
+    fisheye = bool(data.get("mocap_fisheye", 0))
     dist = data.get("mocap_dist")
-    dist = np.zeros(5) if dist is None else np.array(dist, dtype=np.float64)
+    dist = np.zeros(4 if fisheye else 5) if dist is None else np.array(dist, dtype=np.float64)
     name = _mocap_name(obj) or obj.name
-    return Camera(name=name, K=K, dist=dist, R=R, t=t, size=size)
+    return Camera(name=name, K=K, dist=dist, R=R, t=t, size=size, fisheye=fisheye)
 
 
 def read_rig(source, collection_name=DEFAULT_COLLECTION, scene=None):

@@ -45,7 +45,7 @@ def _check_rotation(R, path, cam, tol=1e-3):
     return U @ Vt
 
 
-def _make_camera(path, name, K, dist, R, t, size):
+def _make_camera(path, name, K, dist, R, t, size, fisheye=False):
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         raise CalibrationError(f"{path}: camera {name!r}: camera matrix is not a finite 3x3 matrix")
@@ -59,9 +59,14 @@ def _make_camera(path, name, K, dist, R, t, size):
     K = K.copy()
     K[0, 1] = 0.0
     dist = np.asarray(dist, dtype=np.float64).ravel()
-    if dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+    if fisheye:
+        if dist.size not in (0, 4) or not np.all(np.isfinite(dist)):
+            raise CalibrationError(f"{path}: camera {name!r}: a fisheye camera has 4 distortion values "
+                                   f"(k1..k4), got {dist.size}")
+        dist = dist if dist.size else np.zeros(4)
+    elif dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
         raise CalibrationError(f"{path}: camera {name!r}: expected 4 or 5 distortion values, got {dist.size}")
-    if dist.size > 5:
+    if dist.size > 5 and not fisheye:
         if np.any(dist[5:] != 0):
             raise CalibrationError(
                 f"{path}: camera {name!r}: rational / thin-prism distortion (k4..) is not supported")
@@ -80,7 +85,7 @@ def _make_camera(path, name, K, dist, R, t, size):
         if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h)):
             raise CalibrationError(f"{path}: camera {name!r}: bad image size {size!r}")
         size = (int(round(w)), int(round(h)))
-    return Camera(name=name, K=K, dist=dist, R=R, t=t, size=size)
+    return Camera(name=name, K=K, dist=dist, R=R, t=t, size=size, fisheye=fisheye)
 
 
 def _check_unique(cams, path):
@@ -133,8 +138,8 @@ def load_toml(path, units="auto"):
     ``matrix`` key are skipped), in file order, with keys ``name`` (optional; defaults
     to the table name), ``size = [width, height]``, ``matrix`` (3x3), ``distortions``
     (4 or 5 values, OpenCV order), ``rotation`` (Rodrigues, world -> camera),
-    ``translation`` (world -> camera) and optionally ``fisheye`` (``true`` is
-    rejected: the fisheye model is not supported).
+    ``translation`` (world -> camera) and optionally ``fisheye`` (``true``: OpenCV's
+    fisheye model, anipose's, with 4 distortions k1..k4; see core.camera).
 
     ``units``: ``"m"`` or ``"mm"`` force the unit of ``translation``; ``"auto"`` takes
     millimetres when the median camera distance to the origin is > 50 (MM_THRESHOLD),
@@ -158,8 +163,9 @@ def load_toml(path, units="auto"):
             continue
         name = str(d.get("name", table))
         where = f"[{table}] ({name!r})"
-        if d.get("fisheye", False):
-            raise CalibrationError(f"{path}: {where}: fisheye cameras are not supported")
+        fisheye = d.get("fisheye", False)
+        if not isinstance(fisheye, bool):
+            raise CalibrationError(f"{path}: {where}: fisheye must be true or false, not {fisheye!r}")
         for k in ("size", "distortions", "rotation", "translation"):
             if k not in d:
                 raise CalibrationError(f"{path}: {where}: missing key {k!r}")
@@ -172,13 +178,14 @@ def load_toml(path, units="auto"):
             raise CalibrationError(f"{path}: {where}: non-numeric value ({e})") from None
         if rvec.size != 3 or not np.all(np.isfinite(rvec)):
             raise CalibrationError(f"{path}: {where}: rotation must be a Rodrigues vector of 3 values")
-        if dist.size not in (4, 5):
-            raise CalibrationError(f"{path}: {where}: expected 4 or 5 distortions, got {dist.size}")
+        if dist.size not in ((4,) if fisheye else (4, 5)):
+            raise CalibrationError(f"{path}: {where}: expected {'4 fisheye' if fisheye else '4 or 5'} "
+                                   f"distortions, got {dist.size}")
         if K.shape != (3, 3):
             raise CalibrationError(f"{path}: {where}: matrix must be 3x3, got shape {K.shape}")
         if len(d["size"]) != 2:
             raise CalibrationError(f"{path}: {where}: size must be [width, height]")
-        cams.append(_make_camera(path, name, K, dist, rodrigues(rvec), t, d["size"]))
+        cams.append(_make_camera(path, name, K, dist, rodrigues(rvec), t, d["size"], fisheye=fisheye))
     if not cams:
         raise CalibrationError(f"{path}: no camera table found (expected tables with 'matrix', 'rotation', ...)")
     _check_unique(cams, path)
@@ -197,8 +204,8 @@ def save_toml(cameras, path, error=0.0):
     """Write a Pose2Sim / anipose calibration TOML atomically.
 
     Tables ``[cam_01]``, ``[cam_02]``... in list order, each with ``name``,
-    ``size = [width, height]``, ``matrix``, 5 ``distortions``, ``rotation``
-    (Rodrigues), ``translation`` (metres), ``fisheye = false``; then ``[metadata]``
+    ``size = [width, height]``, ``matrix``, 5 ``distortions`` (4 for a fisheye camera),
+    ``rotation`` (Rodrigues), ``translation`` (metres), ``fisheye``; then ``[metadata]``
     (``adjusted = false``, ``error``).  Floats are written with ``repr`` (exact round trip).
     Cameras without an image size raise CalibrationError.
     """
@@ -217,7 +224,7 @@ def save_toml(cameras, path, error=0.0):
         lines.append(f"distortions = {_fmt_list(c.dist)}")
         lines.append(f"rotation = {_fmt_list(rotation_to_rodrigues(c.R))}")
         lines.append(f"translation = {_fmt_list(c.t)}")
-        lines.append("fisheye = false")
+        lines.append(f"fisheye = {'true' if c.fisheye else 'false'}")
         lines.append("")
     lines.append("[metadata]")
     lines.append("adjusted = false")

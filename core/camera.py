@@ -13,6 +13,14 @@ Conventions (see docs/architecture.md):
 
   exactly what ``cv2.projectPoints`` computes.  Skew (``K[0, 1]``) must be zero:
   ``cv2.projectPoints`` ignores it, so a non-zero skew would silently disagree.
+* ``fisheye=True``: OpenCV's fisheye (Kannala-Brandt, equidistant) model instead, with
+  ``dist = (k1, k2, k3, k4)`` (anipose's ``fisheye = true`` calibrations)::
+
+      a, b = X/Z, Y/Z;  r = sqrt(a^2 + b^2);  theta = atan(r)
+      theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)
+      xd, yd = (theta_d / r) (a, b);  u = fx xd + cx;  v = fy yd + cy
+
+  exactly what ``cv2.fisheye.projectPoints`` computes (for points in front of the camera).
 
 All point methods are vectorised over ``(N, 3)`` / ``(N, 2)`` arrays (no Python loops).
 Points behind the camera (Z <= 0) are projected anyway, as OpenCV does; use
@@ -68,11 +76,13 @@ class Camera:
     ----------
     name : str
     K : (3, 3) float64 intrinsics ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
-    dist : (5,) float64 ``k1, k2, p1, p2, k3`` (4 values are padded with k3 = 0).
+    dist : (5,) float64 ``k1, k2, p1, p2, k3`` (4 values are padded with k3 = 0); with
+        ``fisheye``, (4,) ``k1, k2, k3, k4`` of OpenCV's fisheye model.
     R : (3, 3) float64 world -> camera rotation.
     t : (3,) float64 world -> camera translation, metres.
     size : ``(width, height)`` ints, pixels, or ``None`` when the calibration file does
         not store it (EasyMocap): the footage supplies it via :meth:`with_size`.
+    fisheye : bool, OpenCV's fisheye lens model (module docstring) instead of Brown-Conrady.
 
     ``Camera`` compares by identity; use :meth:`isclose` to compare values.
     """
@@ -82,14 +92,21 @@ class Camera:
     R: np.ndarray = field(default_factory=lambda: np.eye(3))
     t: np.ndarray = field(default_factory=lambda: np.zeros(3))
     size: tuple = None
+    fisheye: bool = False
 
     def __post_init__(self):
         self.name = str(self.name)
+        self.fisheye = bool(self.fisheye)
         self.K = np.array(self.K, dtype=np.float64).reshape(3, 3)
-        d = np.array(self.dist if self.dist is not None else np.zeros(5), dtype=np.float64).ravel()
-        if d.size == 4:
+        d = np.array(self.dist if self.dist is not None else np.zeros(4 if self.fisheye else 5),
+                     dtype=np.float64).ravel()
+        if self.fisheye:
+            if d.size != 4:
+                raise ValueError(f"camera {self.name!r}: a fisheye camera has 4 distortion values "
+                                 f"(k1..k4), got {d.size}")
+        elif d.size == 4:
             d = np.concatenate([d, [0.0]])
-        if d.size != 5:
+        if not self.fisheye and d.size != 5:
             raise ValueError(f"camera {self.name!r}: dist must have 4 or 5 values, got {d.size}")
         self.dist = d
         self.R = np.array(self.R, dtype=np.float64).reshape(3, 3)
@@ -158,7 +175,8 @@ class Camera:
 
     @property
     def has_distortion(self):
-        return bool(np.any(self.dist != 0))
+        """True unless the camera is an ideal pinhole (a fisheye camera always distorts)."""
+        return self.fisheye or bool(np.any(self.dist != 0))
 
     # ------------------------------------------------------------------ geometry
     def to_camera(self, X):
@@ -182,6 +200,27 @@ class Camera:
         """Bool ``(N,)``: camera depth Z of each world point ``(N, 3)`` > ``min_depth``."""
         return self.to_camera(X)[..., 2] > min_depth
 
+    def _fisheye(self, x, y, jac=False):
+        """OpenCV fisheye: ideal (x, y) -> distorted (xd, yd); with ``jac`` also the 2x2
+        derivative ``(dxd_dx, dxd_dy, dyd_dx, dyd_dy)``."""
+        k1, k2, k3, k4 = self.dist
+        r2 = x * x + y * y
+        r = np.sqrt(r2)
+        th = np.arctan(r)
+        t2 = th * th
+        poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+        thd = th * poly
+        small = r < 1e-8
+        rs = np.where(small, 1.0, r)
+        s = np.where(small, 1.0, thd / rs)                 # theta_d / r -> 1 at the centre
+        xd, yd = s * x, s * y
+        if not jac:
+            return xd, yd
+        dthd = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+        ds_dr = (dthd / (1.0 + r2) * rs - thd) / (rs * rs)
+        q = np.where(small, 2.0 * (k1 - 1.0 / 3.0), ds_dr / rs)   # (ds/dr) / r, its limit at r = 0
+        return xd, yd, (s + q * x * x, q * x * y, q * x * y, s + q * y * y)
+
     def _distort(self, x, y):
         k1, k2, p1, p2, k3 = self.dist
         r2 = x * x + y * y
@@ -194,12 +233,16 @@ class Camera:
     def project_normalized(self, xn):
         """Ideal normalised coordinates ``(N, 2)`` (x = X/Z, y = Y/Z) -> distorted pixels ``(N, 2)``."""
         xn = np.asarray(xn, dtype=np.float64)
-        xd, yd, _, _ = self._distort(xn[..., 0], xn[..., 1])
+        if self.fisheye:
+            xd, yd = self._fisheye(xn[..., 0], xn[..., 1])
+        else:
+            xd, yd, _, _ = self._distort(xn[..., 0], xn[..., 1])
         K = self.K
         return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=-1)
 
     def project(self, X):
-        """World points ``(N, 3)`` metres -> pixels ``(N, 2)``, identical to ``cv2.projectPoints``."""
+        """World points ``(N, 3)`` metres -> pixels ``(N, 2)``, identical to ``cv2.projectPoints``
+        (``cv2.fisheye.projectPoints`` for a fisheye camera)."""
         Xc = self.to_camera(X)
         z = Xc[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -224,17 +267,20 @@ class Camera:
         iz = 1.0 / Xc[..., 2]
         x = Xc[..., 0] * iz
         y = Xc[..., 1] * iz
-        k1, k2, p1, p2, k3 = self.dist
-        xd, yd, r2, radial = self._distort(x, y)
         K = self.K
         fx, fy = K[0, 0], K[1, 1]
+        if self.fisheye:
+            xd, yd, (dxd_dx, dxd_dy, dyd_dx, dyd_dy) = self._fisheye(x, y, jac=True)
+        else:
+            k1, k2, p1, p2, k3 = self.dist
+            xd, yd, r2, radial = self._distort(x, y)
+            # d radial / d r2
+            D = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            dxd_dx = radial + 2.0 * x * x * D + 2.0 * p1 * y + 6.0 * p2 * x
+            dxd_dy = 2.0 * x * y * D + 2.0 * p1 * x + 2.0 * p2 * y
+            dyd_dx = 2.0 * x * y * D + 2.0 * p1 * x + 2.0 * p2 * y
+            dyd_dy = radial + 2.0 * y * y * D + 6.0 * p1 * y + 2.0 * p2 * x
         uv = np.stack([fx * xd + K[0, 2], fy * yd + K[1, 2]], axis=-1)
-        # d radial / d r2
-        D = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-        dxd_dx = radial + 2.0 * x * x * D + 2.0 * p1 * y + 6.0 * p2 * x
-        dxd_dy = 2.0 * x * y * D + 2.0 * p1 * x + 2.0 * p2 * y
-        dyd_dx = 2.0 * x * y * D + 2.0 * p1 * x + 2.0 * p2 * y
-        dyd_dy = radial + 2.0 * y * y * D + 6.0 * p1 * y + 2.0 * p2 * x
         # d(x, y) / d Xc = [[1/Z, 0, -x/Z], [0, 1/Z, -y/Z]]
         # d(u) / d Xc = fx * (dxd_dx * dx/dXc + dxd_dy * dy/dXc)
         n = x.shape
@@ -254,11 +300,34 @@ class Camera:
         iterations (OpenCV's default of 5 leaves sub-pixel errors for strong distortion).
         """
         uv = np.asarray(uv, dtype=np.float64).reshape(-1, 1, 2)
+        if self.fisheye:
+            return self._undistort_fisheye(uv.reshape(-1, 2), iterations)
         if not self.has_distortion:
             return uv.reshape(-1, 2).copy()
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(iterations), 1e-12)
         out = cv2.undistortPointsIter(uv, self.K, self.dist, None, self.K, crit)
         return out.reshape(-1, 2)
+
+    def _undistort_fisheye(self, uv, iterations):
+        """Fisheye inverse: Newton on theta_d = theta (1 + k1 theta^2 + ...) per point
+        (``cv2.fisheye.undistortPoints(uv, K, D, P=K)``, iterated to convergence)."""
+        k1, k2, k3, k4 = self.dist
+        K = self.K
+        xd = (uv[:, 0] - K[0, 2]) / K[0, 0]
+        yd = (uv[:, 1] - K[1, 2]) / K[1, 1]
+        thd = np.minimum(np.hypot(xd, yd), np.pi / 2)
+        th = thd.copy()
+        for _ in range(int(iterations)):
+            t2 = th * th
+            f = th * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - thd
+            df = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+            step = f / np.where(np.abs(df) > 1e-12, df, 1e-12)
+            th = np.clip(th - step, 0.0, np.pi / 2 - 1e-9)
+            if np.abs(step).max(initial=0.0) < 1e-14:
+                break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(thd > 1e-12, np.tan(th) / thd, 1.0)
+        return np.stack([K[0, 0] * xd * scale + K[0, 2], K[1, 1] * yd * scale + K[1, 2]], axis=-1)
 
     # ------------------------------------------------------------------ image size
     def with_size(self, size):
@@ -303,12 +372,13 @@ class Camera:
     # ------------------------------------------------------------------ comparison
     def isclose(self, other, atol=1e-9, rtol=1e-9):
         """Same name and size, and K, dist, R, t equal within tolerances."""
-        return (self.name == other.name and self.size == other.size
+        return (self.name == other.name and self.size == other.size and self.fisheye == other.fisheye
                 and np.allclose(self.K, other.K, rtol=rtol, atol=atol)
                 and np.allclose(self.dist, other.dist, rtol=rtol, atol=atol)
                 and np.allclose(self.R, other.R, rtol=rtol, atol=atol)
                 and np.allclose(self.t, other.t, rtol=rtol, atol=atol))
 
     def __repr__(self):
-        return (f"Camera(name={self.name!r}, size={self.size}, fx={self.fx:.3f}, fy={self.fy:.3f}, "
+        return (f"Camera(name={self.name!r}, size={self.size}, {'fisheye, ' if self.fisheye else ''}"
+                f"fx={self.fx:.3f}, fy={self.fy:.3f}, "
                 f"cx={self.cx:.3f}, cy={self.cy:.3f}, center={np.round(self.center, 4).tolist()})")

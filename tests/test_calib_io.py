@@ -59,7 +59,6 @@ def test_anipose_toml_millimetres_5_distortions_file_order():
 
 
 @pytest.mark.parametrize("fname, words", [
-    ("fisheye.toml", ["fisheye", "not supported", "fish"]),
     ("broken_syntax.toml", ["not a valid TOML"]),
     ("missing_rotation.toml", ["[cam_01]", "'rotation'"]),
     ("zero_focal.toml", ["focal length", "cam01"]),
@@ -75,6 +74,26 @@ def test_bad_files_raise_calibration_error_naming_the_file(fname, words):
     assert fname in msg
     for w in words:
         assert w in msg
+
+
+def test_anipose_fisheye_camera(tmp_path):
+    """``fisheye = true`` (anipose): OpenCV's fisheye model with k1..k4, kept on saving;
+    5 distortions on a fisheye camera are refused, naming the camera."""
+    import cv2
+    from markerless_mocap.core.calib_io import save_toml
+    (cam,) = load_calibration(p("fisheye.toml"))
+    assert cam.fisheye and cam.dist.tolist() == [0.01, 0.0, 0.0, 0.0] and cam.size == (1920, 1080)
+    X = np.array([[0.5, -0.3, 1.0], [2.0, 1.0, 0.5], [0.0, 0.0, 2.0]])
+    ref, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, cam.dist)
+    np.testing.assert_allclose(cam.project(X), ref.reshape(-1, 2), atol=1e-7)
+    save_toml([cam], tmp_path / "back.toml")
+    assert "fisheye = true" in (tmp_path / "back.toml").read_text()
+    (back,) = load_calibration(tmp_path / "back.toml")
+    assert back.isclose(cam) and back.fisheye
+    bad = open(p("fisheye.toml")).read().replace("[ 0.01, 0.0, 0.0, 0.0]", "[ 0.01, 0.0, 0.0, 0.0, 0.0]")
+    (tmp_path / "bad.toml").write_text(bad)
+    with pytest.raises(CalibrationError, match=r"bad.toml.*fish.*4 fisheye"):
+        load_calibration(tmp_path / "bad.toml")
 
 
 def test_bad_distortion_count_and_bad_size(tmp_path):

@@ -37,19 +37,23 @@ def test_four_distortions_are_padded_and_validated():
         Camera("a", [[500, 1.0, 0], [0, 500, 0], [0, 0, 1]])
 
 
-def test_jacobian_matches_central_differences():
-    cam = _cam((0.3, -0.4, -0.004, 0.003, 0.2))
-    X = _points(cam, n=50)
+def _checked_jacobian(cam, X, h=1e-6):
+    """``cam.project_jacobian(X)``'s J, asserted equal to central differences of ``project``."""
     uv, J = cam.project_jacobian(X)
     np.testing.assert_allclose(uv, cam.project(X), atol=1e-12)
-    h = 1e-6
     Jfd = np.empty_like(J)
     for k in range(3):
         e = np.zeros(3)
         e[k] = h
         Jfd[:, :, k] = (cam.project(X + e) - cam.project(X - e)) / (2 * h)
-    scale = np.abs(J).max()
-    assert np.abs(J - Jfd).max() < 1e-6 * scale
+    assert np.abs(J - Jfd).max() < 1e-6 * np.abs(J).max()
+    return J
+
+
+def test_jacobian_matches_central_differences():
+    cam = _cam((0.3, -0.4, -0.004, 0.003, 0.2))
+    X = _points(cam, n=50)
+    J = _checked_jacobian(cam, X)
     # and a non-trivial Jacobian: distortion changes it
     _, J0 = Camera("n", cam.K, None, cam.R, cam.t, cam.size).project_jacobian(X)
     assert np.abs(J - J0).max() > 1.0
@@ -159,3 +163,56 @@ def test_project_is_vectorised_and_fast():
     t0 = time.perf_counter()
     cam.project_jacobian(X)
     assert time.perf_counter() - t0 < 1.0  # ~20 ms measured; a Python loop would take seconds
+
+
+FISHEYE_D = (0.12, -0.03, 0.008, -0.001)       # a GoPro-like Kannala-Brandt lens
+
+
+def _fisheye(D=FISHEYE_D):
+    c = _cam()
+    return Camera("fe", [[300.0, 0.0, 321.0], [0.0, 299.0, 182.0], [0.0, 0.0, 1.0]], D, c.R, c.t,
+                  (640, 360), fisheye=True)
+
+
+def _wide_points(cam, n=300, seed=4, max_deg=80.0):
+    """World points up to ``max_deg`` off the optical axis (a fisheye's field), plus the axis."""
+    rng = np.random.default_rng(seed)
+    th = np.radians(rng.uniform(0, max_deg, n))
+    ph = rng.uniform(-np.pi, np.pi, n)
+    d = rng.uniform(1.0, 6.0, n)
+    Xc = np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)]) * d[:, None]
+    Xc = np.vstack([Xc, [[0.0, 0.0, 2.0]]])
+    return (Xc - cam.t) @ cam.R
+
+
+def test_fisheye_projection_equals_cv2_fisheye():
+    cam = _fisheye()
+    X = _wide_points(cam)
+    ref, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), cam.rvec, cam.t, cam.K, np.array(FISHEYE_D))
+    np.testing.assert_allclose(cam.project(X), ref.reshape(-1, 2), rtol=0, atol=1e-7)
+    assert cam.has_distortion and _fisheye((0, 0, 0, 0)).has_distortion     # equidistant is not a pinhole
+    with pytest.raises(ValueError, match="4 distortion values"):
+        Camera("fe", cam.K, (0.1, 0.0, 0.0, 0.0, 0.0), fisheye=True)
+
+
+def test_fisheye_jacobian_matches_central_differences():
+    cam = _fisheye()
+    X = _wide_points(cam, n=60)
+    J = _checked_jacobian(cam, X)
+    assert np.all(np.isfinite(J[-1]))                       # on the optical axis (r = 0)
+    pin = Camera("p", cam.K, None, cam.R, cam.t, cam.size)
+    assert np.abs(J - pin.project_jacobian(X)[1]).max() > 10.0
+
+
+def test_fisheye_undistort_inverts_and_matches_cv2():
+    cam = _fisheye()
+    X = _wide_points(cam, max_deg=75.0)
+    pin = Camera("p", cam.K, None, cam.R, cam.t, cam.size)
+    ideal = cam.undistort_points(cam.project(X))
+    np.testing.assert_allclose(ideal, pin.project(X), atol=1e-6)
+    uv = cam.project(X[:40])
+    ref = cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), cam.K, np.array(FISHEYE_D), P=cam.K,
+                                      criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+    np.testing.assert_allclose(ideal[:40], ref.reshape(-1, 2), atol=1e-4)
+    half = cam.resized((320, 180))                           # resizing keeps the lens model
+    assert half.fisheye and np.allclose(half.project(X), (cam.project(X) + 0.5) * 0.5 - 0.5, atol=1e-9)

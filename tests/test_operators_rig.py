@@ -95,6 +95,22 @@ def test_export_import_round_trip(scene, tmp_path):
     assert not [f for f in os.listdir(tmp_path) if f != "rig.toml"]   # atomic, no leftovers
 
 
+def test_fisheye_rig_round_trip(scene, tmp_path):
+    """An anipose fisheye camera imported into Blender and exported again keeps its lens
+    model: the same pixels as the file's camera for points across its field."""
+    FISH = os.path.join(DATA, "fisheye.toml")
+    assert bpy.ops.mocap.import_rig(filepath=FISH) == {'FINISHED'}
+    from markerless_mocap.blender import cameras as rc
+    (back,) = rc.read_rig(scene)
+    (ref,) = calib_io.load_calibration(FISH)
+    assert back.fisheye and np.allclose(back.dist, ref.dist)
+    out = str(tmp_path / "rig.toml")
+    assert bpy.ops.mocap.export_rig(filepath=out) == {'FINISHED'}
+    (exp,) = calib_io.load_calibration(out)
+    X = np.array([[1.5, -0.9, 1.0], [0.2, 0.1, 2.0], [-2.0, 1.0, 0.8]])
+    assert exp.fisheye and np.abs(exp.project(X) - ref.project(X)).max() < 1e-6
+
+
 def test_export_follows_a_camera_moved_in_blender(scene, tmp_path):
     bpy.ops.mocap.import_rig(filepath=POSE2SIM)
     obj = bpy.data.objects["cam02"]

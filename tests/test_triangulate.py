@@ -39,6 +39,21 @@ def test_exact_without_noise_with_distortion():
         assert rms[j] < 1e-5
 
 
+def test_exact_without_noise_through_fisheye_lenses():
+    """Fisheye cameras (OpenCV's model, a GoPro-like lens): the DLT on undistorted pixels
+    and the refinement through the lens model recover the points."""
+    import dataclasses
+    cams = [dataclasses.replace(c, dist=np.array([0.12, -0.03, 0.008, -0.001]), fisheye=True,
+                                K=c.K * [[0.5], [0.5], [1.0]] + [[0, 0, 200.0], [0, 0, 150.0], [0, 0, 0]])
+            for c in _rig()]
+    rng = np.random.default_rng(1)
+    pts = {f"j{i}": rng.uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8]) for i in range(10)}
+    out, rms = triangulate_joints(cams, _marks(cams, pts), return_rms=True)
+    for j in pts:
+        assert np.linalg.norm(out[j] - pts[j]) < 1e-7
+        assert rms[j] < 1e-5
+
+
 def test_noise_accuracy_and_refinement():
     cams = _rig()
     rng = np.random.default_rng(1)
