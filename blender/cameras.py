@@ -128,9 +128,10 @@ def use_camera(scene, obj):
     scene.camera = obj
 
 
-def sync_rig(scene, cameras, collection_name=DEFAULT_COLLECTION):
+def sync_rig(scene, cameras, collection_name=DEFAULT_COLLECTION, return_collection=False):
     """Create or update one Blender camera object per Camera; returns the objects in
-    ``cameras`` order.
+    ``cameras`` order (and the rig's collection with ``return_collection``: its name has a
+    ".001" suffix when another scene of the file holds a collection called ``collection_name``).
 
     Idempotent: an existing camera object of the scene whose data carries
     ``mocap_name == cam.name`` is updated (and linked into the collection if it was not),
@@ -170,7 +171,7 @@ def sync_rig(scene, cameras, collection_name=DEFAULT_COLLECTION):
         use_camera(scene, first)
         if cur is not None and cur is not first:
             scene.camera = cur
-    return objs
+    return (objs, coll) if return_collection else objs
 
 
 def _scene_of(obj, scene):

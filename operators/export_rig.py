@@ -12,14 +12,14 @@ from bpy_extras.io_utils import ExportHelper
 from ..blender import cameras as rig_cameras
 from ..core import calib_io
 from ..core.errors import MocapInputError
-from .import_rig import _scene_collection_name, rig_objects
+from .import_rig import rig_collection_name, rig_objects
 
 
 def export_rig_file(scene, filepath, collection_name=None):
     """Write ``scene``'s rig as TOML to ``filepath`` (atomic); returns the ``list[Camera]``
     written.  Raises MocapInputError when the scene has no rig camera."""
     if collection_name is None:
-        collection_name = _scene_collection_name(scene)
+        collection_name = rig_collection_name(scene)
     objs = rig_cameras.find_rig_objects(scene, collection_name)
     if not objs:
         raise MocapInputError(f"scene {scene.name!r} has no rig camera to export "

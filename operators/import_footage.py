@@ -22,7 +22,7 @@ from ..blender import cameras as rig_cameras
 from ..blender import footage as bfootage
 from ..core import video
 from ..core.errors import FootageError, MocapInputError
-from .import_rig import rig_objects
+from .import_rig import rig_collection_name, rig_objects
 
 
 def footage_paths(directory, filenames=()):
@@ -74,7 +74,7 @@ def import_footage(scene, paths, fps=30.0):
         notes += [length_note] if length_note else []
         info = [(n, s.frame_count, s.fps, tuple(s.size)) for n, s in zip(names, sources)]
         if notes:
-            rig_cameras.sync_rig(scene, fitted)
+            rig_cameras.sync_rig(scene, fitted, collection_name=rig_collection_name(scene))
         bfootage.bind_footage(scene, objs, mapping, sources, frame_count=end)
     finally:
         for s in sources:

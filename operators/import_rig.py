@@ -40,16 +40,19 @@ def import_rig_files(scene, filepath, extra=None, units="auto", image_size=None,
             f"{filepath}: no image size for camera(s) {missing} (this format does not store "
             f"it): give the image width and height")
     if collection_name is None:
-        collection_name = _scene_collection_name(scene)
-    objs = rig_cameras.sync_rig(scene, cams, collection_name=collection_name)
+        collection_name = rig_collection_name(scene)
+    objs, coll = rig_cameras.sync_rig(scene, cams, collection_name=collection_name, return_collection=True)
     settings = getattr(scene, "mocap", None)
     if settings is not None:
         settings.calibration_path = os.path.abspath(filepath)
-        settings.rig_collection = collection_name
+        # the collection's real name: Blender suffixes it (".001") when another scene of the
+        # file has a collection of that name
+        settings.rig_collection = coll.name
     return objs
 
 
-def _scene_collection_name(scene):
+def rig_collection_name(scene):
+    """The name of ``scene``'s rig collection (``scene.mocap.rig_collection``, else the default)."""
     settings = getattr(scene, "mocap", None)
     name = settings.rig_collection if settings is not None else ""
     return name or rig_cameras.DEFAULT_COLLECTION
@@ -57,7 +60,7 @@ def _scene_collection_name(scene):
 
 def rig_objects(scene):
     """The rig's camera objects in calibration order (empty list when no rig)."""
-    return rig_cameras.find_rig_objects(scene, _scene_collection_name(scene))
+    return rig_cameras.find_rig_objects(scene, rig_collection_name(scene))
 
 
 class MOCAP_OT_import_rig(bpy.types.Operator, ImportHelper):

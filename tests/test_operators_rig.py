@@ -111,6 +111,27 @@ def test_fisheye_rig_round_trip(scene, tmp_path):
     assert exp.fisheye and np.abs(exp.project(X) - ref.project(X)).max() < 1e-6
 
 
+def test_a_second_scene_gets_its_own_rig_collection(scene):
+    """Another scene of the file already has a "Mocap Rig": this scene's rig goes into its
+    own collection (Blender names it "Mocap Rig.001"), which the scene remembers, so
+    importing again (rig or footage) reuses it instead of adding collections, and the first
+    scene's cameras are left alone."""
+    first = scene
+    assert bpy.ops.mocap.import_rig(filepath=POSE2SIM) == {'FINISHED'}
+    loc = np.array(bpy.data.objects["cam01"].matrix_world.translation)
+    second = bpy.data.scenes.new("Take 2")
+    with bpy.context.temp_override(scene=second):
+        assert bpy.ops.mocap.import_rig(filepath=ANIPOSE_MM) == {'FINISHED'}
+        name = second.mocap.rig_collection
+        assert name != first.mocap.rig_collection and name in [c.name for c in second.collection.children]
+        n = len(bpy.data.collections)
+        assert bpy.ops.mocap.import_rig(filepath=ANIPOSE_MM) == {'FINISHED'}
+        assert len(bpy.data.collections) == n and second.mocap.rig_collection == name
+    from markerless_mocap.operators.import_rig import rig_objects
+    assert {o.name for o in rig_objects(second)}.isdisjoint(o.name for o in rig_objects(first))
+    np.testing.assert_allclose(np.array(bpy.data.objects["cam01"].matrix_world.translation), loc)
+
+
 def test_export_follows_a_camera_moved_in_blender(scene, tmp_path):
     bpy.ops.mocap.import_rig(filepath=POSE2SIM)
     obj = bpy.data.objects["cam02"]
