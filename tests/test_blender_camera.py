@@ -156,10 +156,11 @@ def test_read_rig_round_trip_resync_and_edits(scene, tmp_path):
     n_obj, n_cam = len(bpy.data.objects), len(bpy.data.cameras)
     moved = Camera.look_at("port", (-3.5, -4.0, 2.2), (0, 0.5, 1), (360, 640), 600.0, 540.0, 171.0, 352.0)
     cams2 = [cams[0], moved] + cams[2:]
-    objs2 = sync_rig(scene, cams2)
+    objs2, coll = sync_rig(scene, cams2, return_collection=True)
     assert [o.name for o in objs2] == [o.name for o in objs]
     assert len(bpy.data.objects) == n_obj and len(bpy.data.cameras) == n_cam
-    coll = scene.collection.children["Mocap Rig"]
+    # this test's scene may share the file with another scene's "Mocap Rig" (then ".001")
+    assert coll.name.startswith("Mocap Rig") and coll.name in scene.collection.children
     assert len(coll.objects) == len(cams)
     b1 = read_rig(scene)[1]
     np.testing.assert_allclose(b1.center, moved.center, atol=1e-6)
