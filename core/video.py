@@ -508,6 +508,42 @@ def align_footage(names, sources, offsets=None, how="give each camera's frame of
     return [OffsetSource(s, lo + int(o), hi - lo) for s, o in zip(sources, offsets)], note
 
 
+#: frame rate a take is given when no footage states one and none is given
+DEFAULT_FPS = 30.0
+
+
+def take_fps(names, sources, fps=None, default=DEFAULT_FPS, how="give the frame rate"):
+    """``(fps, notes)``: the take's frame rate, written on every source (``.fps``).
+
+    ``fps`` given (a user's setting): it is the take's, and each video whose container
+    states another (relative difference over 1e-3: 29.97 is not 30) gets a note naming
+    its camera and both rates; a high-speed camera is often written out as a 30 fps
+    file.  Else the first rate a source states (:func:`open_footage` has checked they
+    agree), and sources without one (image sequences opened with ``fps=None``) take
+    it; with none at all ``default``, with a note ending ``how`` (``how`` None: no note,
+    the user chose ``default``).  ``names``: the cameras' names, in the order of
+    ``sources``."""
+    notes = []
+    if fps is not None:
+        fps = float(fps)
+        if not (np.isfinite(fps) and fps > 0):
+            raise MocapInputError(f"frame rate {fps:g}: give a positive number of frames per second")
+        for name, src in zip(names, sources):
+            if src.fps and abs(src.fps - fps) > 1e-3 * max(src.fps, fps):
+                notes.append(f"camera {name}: {src.path} says {src.fps:g} fps; tracked and "
+                             f"written at {fps:g} fps as asked")
+    else:
+        fps = next((float(s.fps) for s in sources if s.fps), None)
+        if fps is None:
+            fps = float(default)
+            if how is not None:
+                notes.append(f"no footage states a frame rate (image sequences): {fps:g} fps "
+                             f"assumed for the animation; {how}")
+    for src in sources:
+        src.fps = fps
+    return fps, notes
+
+
 #: footage at most this many pixels (and :data:`EDGE_SLACK_FRACTION` of the side) off its
 #: calibrated size in an axis, after any uniform resize, is taken as cropped or padded at
 #: its right / bottom edge: encoders round frame sizes to multiples of 8 or 16 (1920x1080

@@ -1,7 +1,7 @@
 """Track a take headless and write take.blend, take.bvh, take.trc and report.json.
 
 ``cli.py track --calib FILE --video PATH [--video PATH ...] [--plate PATH ...]
-[--frames A:B] [--init-joints FILE | --init auto] [--body-model FILE] [--model 17|24] --out DIR``
+[--fps F] [--frames A:B] [--init-joints FILE | --init auto] [--body-model FILE] [--model 17|24] --out DIR``
 
 DIR also receives ``body_model.json``, the actor's sized model: give it as
 ``--body-model`` to the next takes of the same actor, and they start with his lengths and
@@ -34,7 +34,7 @@ from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, 
                              working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
-from ..core.video import align_footage, fit_cameras_to_footage, open_footage, parse_frame_range
+from ..core.video import align_footage, fit_cameras_to_footage, open_footage, parse_frame_range, take_fps
 
 HELP = "track a take (calibration + videos) and write .blend, BVH, TRC and a report"
 NEEDS_ADDON = True
@@ -50,6 +50,9 @@ def add_arguments(p):
     p.add_argument("--offset", action="append", default=None, metavar="NAME=K",
                    help="camera NAME started recording K frames before the take: its frame K is the "
                         "take's frame 0 (repeat per camera; others 0).  Footage lengths may then differ")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="the take's frame rate: image sequences have none (else 30 is assumed, with a "
+                        "warning), and a video's own is overridden (high-speed footage written at 30)")
     p.add_argument("--frames", default=None, metavar="A:B",
                    help="0-based half-open range of take frames (those every camera has)")
     g = p.add_mutually_exclusive_group(required=True)
@@ -143,11 +146,14 @@ def run(args):
     cameras = load_calibration(calib[0], extra=calib[1] if len(calib) > 1 else None, units=args.units)
     videos = _footage_arg(args.video, cameras, "video")
     offsets = _offsets_arg(getattr(args, "offset", None), cameras)
-    sources = open_footage(videos, cameras, check_size=False, same_length=False)
+    fps_arg = getattr(args, "fps", None)
+    sources = open_footage(videos, cameras, check_size=False, same_length=False, fps=None,
+                           fps_tolerance=float("inf") if fps_arg else 1e-3)
     # sizes unknown in the calibration (EasyMocap) come from the footage; footage at another
     # resolution, or a few pixels cropped / padded, is fitted and said (fit_camera_to_footage);
     # lengths that differ a little, or by the given offsets, are aligned (align_footage)
     try:
+        fps, fps_notes = take_fps([c.name for c in cameras], sources, fps_arg, how="give --fps")
         cameras, size_notes = fit_cameras_to_footage(cameras, sources)
         sources, length_note = align_footage([c.name for c in cameras], sources, offsets,
                                              how="give --offset NAME=K for each camera that started early")
@@ -155,7 +161,7 @@ def run(args):
         for s in sources:
             s.close()
         raise
-    size_notes += [length_note] if length_note else []
+    size_notes = fps_notes + size_notes + ([length_note] if length_note else [])
     for note in size_notes:
         print(f"warning: {note}", file=sys.stderr, flush=True)
     plates = None
@@ -195,7 +201,6 @@ def run(args):
         skel, body = actor if actor is not None else (None, None)
         tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
                                config=config, work_actor_px=work, skel=skel, body=body)
-    fps = sources[0].fps or 30.0
 
     out = os.path.abspath(args.out)
     parent = os.path.dirname(out)

@@ -48,6 +48,9 @@ def footage_paths(directory, filenames=()):
 def import_footage(scene, paths, fps=30.0):
     """Match ``paths`` to ``scene``'s rig cameras, check them and bind them.
 
+    ``fps`` is the frame rate of image sequences when no video of the rig states one
+    (mixed with videos, sequences take the videos' rate: ``core.video.take_fps``).
+
     Returns ``(mapping, how, sources_info, notes)``: camera name -> path, "name" /
     "order", a list of ``(camera, frame_count, fps, (w, h))`` and what the user should
     know: rig cameras whose calibrated image size is not their footage's (the same picture
@@ -64,9 +67,10 @@ def import_footage(scene, paths, fps=30.0):
     cams = rig_cameras.read_rig(objs, scene=scene)
     names = [c.name for c in cams]
     mapping, how = bfootage.match_footage(names, paths)
-    sources = video.open_footage({n: mapping[n] for n in names}, cams, fps=fps, check_size=False,
+    sources = video.open_footage({n: mapping[n] for n in names}, cams, fps=None, check_size=False,
                                  same_length=False)
     try:
+        video.take_fps(names, sources, None, default=fps, how=None)
         fitted, notes = video.fit_cameras_to_footage(cams, sources)
         _, end, length_note = video.common_frames(
             names, [s.frame_count for s in sources], [int(o.mocap.frame_offset) for o in objs],
@@ -97,7 +101,8 @@ class MOCAP_OT_import_footage(bpy.types.Operator, ImportHelper):
     filter_folder: BoolProperty(default=True, options={'HIDDEN'})
     sequence_fps: FloatProperty(
         name="Image Sequence FPS", default=30.0, min=1.0, max=1000.0,
-        description="Frame rate given to image sequences (videos carry their own)")
+        description="Frame rate given to image sequences when no video carries one "
+                    "(sequences imported with videos take the videos' rate)")
 
     @classmethod
     def poll(cls, context):

@@ -247,3 +247,42 @@ def test_cameras_that_started_early_are_aligned_by_offset(tracked, tmp_path):
     assert "warning: the footage lengths differ (cam01 40, cam02 43, cam03 40, cam05 40)" in r.stderr
     r = cli(*track_args(tmp_path / "bad", videos=vids, extra=("--offset", "cam09=3")))
     assert r.returncode == 2 and "cam09" in r.stderr and not (tmp_path / "bad").exists()
+
+
+def test_the_take_frame_rate_is_the_footage_s_or_the_one_given(tmp_path):
+    """Image sequences state no frame rate: 30 fps is assumed and said; ``--fps`` sets the
+    take's (BVH frame time, TRC rate, report), overriding what a video says, with a note
+    per video that said otherwise."""
+    import cv2
+    from markerless_mocap.core.bvh import read_bvh
+    from markerless_mocap.core.video import FrameSource
+    seqs = []
+    for c in CAMS:
+        d = tmp_path / f"{c}_seq"
+        d.mkdir()
+        src = FrameSource(os.path.join(TAKE, "videos", f"{c}.mp4"))
+        assert abs(src.fps - 30.0) < 1e-6          # the demo's videos (the notes below rely on it)
+        for i in range(2):
+            cv2.imwrite(str(d / f"f{i:04d}.png"), src.read(i))
+        src.close()
+        seqs.append(str(d))
+    r = cli(*track_args(tmp_path / "seq", videos=seqs, frames="0:1", extra=("--no-blend",)))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "warning: no footage states a frame rate (image sequences): 30 fps assumed" in r.stderr
+    rep = json.loads((tmp_path / "seq" / "report.json").read_text())
+    assert rep["fps"] == 30.0 and any("give --fps" in w for w in rep["warnings"])
+
+    r = cli(*track_args(tmp_path / "seq24", videos=seqs, frames="0:1", extra=("--no-blend", "--fps", "24")))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "warning" not in r.stderr
+    assert json.loads((tmp_path / "seq24" / "report.json").read_text())["fps"] == 24.0
+    assert abs(read_bvh(str(tmp_path / "seq24" / "take.bvh"))[3] - 24.0) < 1e-4
+
+    r = cli(*track_args(tmp_path / "v120", frames="0:1", extra=("--no-blend", "--fps", "120")))
+    assert r.returncode == 0, r.stderr[-3000:]
+    for c in CAMS:
+        assert f"warning: camera {c}: " in r.stderr and "says 30 fps; tracked and written at 120 fps" in r.stderr
+    assert read_trc(str(tmp_path / "v120" / "take.trc"))["fps"] == 120.0
+
+    r = cli(*track_args(tmp_path / "zero", frames="0:1", extra=("--fps", "0")))
+    assert r.returncode == 2 and "frame rate 0" in r.stderr and not (tmp_path / "zero").exists()

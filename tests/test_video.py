@@ -333,3 +333,29 @@ def test_footage_lengths_are_aligned_or_refused():
     assert note is None and all(isinstance(s, Src) for s in same)
     with pytest.raises(FootageError, match="0 or more"):
         video.align_footage(names, srcs, [0, -1, 0])
+
+
+def test_take_fps_comes_from_the_footage_or_the_user(tmp_path, mp4):
+    from markerless_mocap.core.video import DEFAULT_FPS, take_fps
+    d = tmp_path / "seq"
+    _write_seq(d, [f"i{k}.png" for k in range(60)])
+    cams = [_cam("left", (W, H)), _cam("right", (W, H))]
+    # a sequence mixed with a video takes the video's rate (it used to be refused: 30 vs 25)
+    srcs = open_footage([mp4, str(d)], cams, fps=None)
+    assert take_fps(["left", "right"], srcs) == (25.0, []) and srcs[1].fps == 25.0
+    # sequences alone: the default, said unless the user chose it
+    srcs = open_footage([str(d), str(d)], cams, fps=None)
+    fps, notes = take_fps(["left", "right"], srcs, how="give --fps")
+    assert fps == DEFAULT_FPS and len(notes) == 1 and notes[0].endswith("give --fps")
+    srcs = open_footage([str(d), str(d)], cams, fps=None)          # (take_fps wrote 30 on them)
+    assert take_fps(["left", "right"], srcs, default=50.0, how=None) == (50.0, [])
+    assert [s.fps for s in srcs] == [50.0, 50.0]
+    # a rate given overrides the video's, with a note naming the camera and both rates
+    srcs = open_footage([mp4, str(d)], cams, fps=None)
+    fps, notes = take_fps(["left", "right"], srcs, 100.0)
+    assert fps == 100.0 and [s.fps for s in srcs] == [100.0, 100.0]
+    assert len(notes) == 1 and "camera left" in notes[0] and "25 fps" in notes[0] and "100 fps" in notes[0]
+    assert take_fps(["left", "right"], srcs, 100.0 * (1 + 1e-4))[1] == []
+    for bad in (0.0, -5.0, float("nan")):
+        with pytest.raises(MocapInputError, match="frame rate"):
+            take_fps(["left", "right"], srcs, bad)
