@@ -29,14 +29,18 @@ def _marks(cams, pts, rng=None, sigma=0.0):
     return marks
 
 
-def test_exact_without_noise_with_distortion():
-    cams = _rig(dist=np.array([-0.25, 0.08, 0.001, -0.001, 0.0]))
-    rng = np.random.default_rng(0)
+def _assert_exact(cams, seed):
+    """Ten seeded points in the rig's volume, marked without noise, come back exactly."""
+    rng = np.random.default_rng(seed)
     pts = {f"j{i}": rng.uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8]) for i in range(10)}
     out, rms = triangulate_joints(cams, _marks(cams, pts), return_rms=True)
     for j in pts:
         assert np.linalg.norm(out[j] - pts[j]) < 1e-7
         assert rms[j] < 1e-5
+
+
+def test_exact_without_noise_with_distortion():
+    _assert_exact(_rig(dist=np.array([-0.25, 0.08, 0.001, -0.001, 0.0])), seed=0)
 
 
 def test_exact_without_noise_through_fisheye_lenses():
@@ -46,12 +50,7 @@ def test_exact_without_noise_through_fisheye_lenses():
     cams = [dataclasses.replace(c, dist=np.array([0.12, -0.03, 0.008, -0.001]), fisheye=True,
                                 K=c.K * [[0.5], [0.5], [1.0]] + [[0, 0, 200.0], [0, 0, 150.0], [0, 0, 0]])
             for c in _rig()]
-    rng = np.random.default_rng(1)
-    pts = {f"j{i}": rng.uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8]) for i in range(10)}
-    out, rms = triangulate_joints(cams, _marks(cams, pts), return_rms=True)
-    for j in pts:
-        assert np.linalg.norm(out[j] - pts[j]) < 1e-7
-        assert rms[j] < 1e-5
+    _assert_exact(cams, seed=1)
 
 
 def test_noise_accuracy_and_refinement():
