@@ -182,6 +182,18 @@ def test_image_sequence_folders(rig, tmp_path):
     assert rig.render.fps == 24 and rig.frame_end - rig.frame_start + 1 == 4
 
 
+def test_an_image_sequence_with_a_video_takes_the_video_s_fps(rig, tmp_path):
+    """One camera's footage a 25 fps video, the other's an image sequence (no rate of its
+    own): the sequence plays at the video's rate, the dialog's sequence fps is not used."""
+    take = tmp_path / "take"
+    (take / "camB").mkdir(parents=True)
+    _write_mp4(take / "camA.mp4", 4, fps=25.0)
+    for i in range(4):
+        cv2.imwrite(str(take / "camB" / "frame_{:04d}.png".format(i + 1)), np.full((H, W, 3), 40 * i, np.uint8))
+    assert bpy.ops.mocap.import_footage(directory=str(take), sequence_fps=24.0) == {'FINISHED'}
+    assert rig.render.fps == 25 and rig.mocap.footage_fps == pytest.approx(25.0)
+
+
 def test_frame_offset_drives_the_clip(rig, tmp_path):
     take = tmp_path / "take"
     take.mkdir()
