@@ -135,6 +135,9 @@ def main(argv=None):
     ap.add_argument("--lenses", action="store_true",
                     help="also the 4-camera arms take re-photographed through fisheye lenses (OpenCV's model, "
                          "focal x0.75) and, for the same actor size in pixels, through pinholes of focal x0.75")
+    ap.add_argument("--high-rig", action="store_true",
+                    help="also takes of the generic actor seen by 4 cameras 2.8-3.4 m up and 3.6 m away "
+                         "(looking down 20-30 degrees; with --auto: started automatically)")
     ap.add_argument("--auto", action="store_true",
                     help="--init auto on takes whose actor differs from the generic model")
     ap.add_argument("--calibrate-frame", type=int, default=None, metavar="F",
@@ -175,6 +178,16 @@ def main(argv=None):
                 rows.append(s)
                 print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
                       f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
+    if a.high_rig:
+        for motion, height, girth, arm, leg, seed in HIGH_TAKES:
+            if motion not in a.motions.split(","):
+                continue
+            take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames, ring=HIGH_RING)
+            s = run_one(take, (0, 1, 2, 3))
+            s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, cameras 2.8-3.4 m up, 3.6 m away)"
+            rows.append(s)
+            print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
+                  f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
     if a.lenses:
         import dataclasses
         from markerless_mocap.studio.lens import fisheye_twin, rephotograph_take
@@ -253,6 +266,11 @@ def ablation(a):
 #: short legs (its stature is 1.61 m)
 AUTO_TAKES = (("arms", 1.50, 1.2, 1.0, 1.0, 3), ("walk", 2.0, 0.85, 1.0, 1.0, 3), ("kick", 1.55, 1.2, 1.0, 1.0, 3),
               ("walk", 1.70, 1.0, 1.15, 0.88, 5))
+#: ``--high-rig``: 4 cameras close under a low ceiling (3.6 m from the actor, 2.8-3.4 m up:
+#: 20-30 degrees down at the chest, the floor behind the actor in most of every view), the
+#: generic actor, so the layout is what differs from the main rows
+HIGH_RING = {"radius": 3.6, "heights": (2.8, 3.4)}
+HIGH_TAKES = (("arms", 1.75, 1.0, 1.0, 1.0, 11), ("walk", 1.75, 1.0, 1.0, 1.0, 11), ("kick", 1.75, 1.0, 1.0, 1.0, 11))
 #: segment -> the two TRC joints whose distance is its length
 SEGMENT_JOINTS = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper arm": ("shoulder", "elbow"),
                   "forearm": ("elbow", "wrist")}
@@ -263,10 +281,15 @@ def _actor(height, girth, arm, leg):
     return out + (f", arms x{arm}, legs x{leg}" if (arm, leg) != (1.0, 1.0) else "")
 
 
-def ensure_auto_take(cache, motion, height, girth, arm_scale, leg_scale, seed, resolution, frames, n_cameras=4):
+def ensure_auto_take(cache, motion, height, girth, arm_scale, leg_scale, seed, resolution, frames, n_cameras=4,
+                     ring=None):
+    """A take of the actor ``height``, ``girth``, ... on a generated rig (``ring``: its
+    generate_rig keywords, None: the default ring, 1.5-2.5 m high), rendered once."""
     tag = f"{motion}_h{int(round(height * 100))}_g{int(round(girth * 100))}"
     if (arm_scale, leg_scale) != (1.0, 1.0):
         tag += f"_a{int(round(arm_scale * 100))}_l{int(round(leg_scale * 100))}"
+    if ring is not None:
+        tag += "_r{:.0f}_z{:.0f}-{:.0f}".format(100 * ring["radius"], *(100 * z for z in ring["heights"]))
     d = os.path.join(cache, f"{tag}_{n_cameras}cam_{resolution[0]}x{resolution[1]}_{frames}f")
     if os.path.isfile(os.path.join(d, "take.json")):
         return d
@@ -274,7 +297,8 @@ def ensure_auto_take(cache, motion, height, girth, arm_scale, leg_scale, seed, r
     from markerless_mocap.studio.take import make_take
     print(f"rendering {d} ...", flush=True)
     make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=seed,
-              actor=ActorParams(height=height, girth=girth, arm_scale=arm_scale, leg_scale=leg_scale, seed=seed))
+              actor=ActorParams(height=height, girth=girth, arm_scale=arm_scale, leg_scale=leg_scale, seed=seed),
+              ring=ring)
     return d
 
 
@@ -299,10 +323,11 @@ def auto(a):
     from markerless_mocap.core.autoinit import auto_track_frames
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
     rows = []
-    for motion, height, girth, arm, leg, seed in AUTO_TAKES:
+    takes = [t + (None,) for t in AUTO_TAKES] + ([t + (HIGH_RING,) for t in HIGH_TAKES] if a.high_rig else [])
+    for motion, height, girth, arm, leg, seed, ring in takes:
         if a.motions and motion not in a.motions.split(","):
             continue
-        take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames)
+        take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames, ring=ring)
         cams, src, plates, gt = open_take(take)
         rng = range(min(a.frames, src[0].frame_count))
         starts = [("auto", None)]
@@ -323,13 +348,14 @@ def auto(a):
             ratio = state.body.a / gen.a
             limbs = [i for i, n in enumerate(state.body.names) if n.split("_", 1)[-1] in
                      ("upper_arm", "forearm", "thigh", "shin")] + [state.body.index(n) for n in ("abdomen", "thorax")]
-            s.update(motion=motion, start=label, height=height, girth=girth, arm_scale=arm, leg_scale=leg,
+            s.update(motion=motion, start=label, height=height, girth=girth, arm_scale=arm, leg_scale=leg, ring=ring,
                      wall_seconds=wall, length_error_cm={k: 100 * (Le[k] - Lt[k]) for k in Lt},
                      girth_ratio_median=float(np.median(ratio[limbs])),
                      confident=rep.get("auto_init", {}).get("confident"))
             rows.append(s)
             errs = ", ".join(f"{k} {v:+.1f}" for k, v in s["length_error_cm"].items())
-            print(f"{motion:5s} {label}, actor {_actor(height, girth, arm, leg)}: MPJPE {s['mpjpe_mm']:.1f} mm, "
+            print(f"{motion:5s} {label}, actor {_actor(height, girth, arm, leg)}"
+                  f"{', high rig' if ring else ''}: MPJPE {s['mpjpe_mm']:.1f} mm, "
                   f"wrists/ankles {s['wrist_ankle_mm']:.1f} mm, lost {len(state.lost)}, lengths (cm) {errs}; "
                   f"limb/trunk cone girth {s['girth_ratio_median']:.2f} x generic (actor {girth}), "
                   f"confident {s['confident']}", flush=True)

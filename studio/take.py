@@ -138,7 +138,7 @@ def _remove_scene(scene):
 
 def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames=48, fps=30, seed=0,
               actor=None, rig=None, samples=None, grain=0.1, plate_frames=PLATE_FRAMES, progress=None,
-              keep_scene=False):
+              keep_scene=False, ring=None):
     """Render a synthetic multi-camera take with exact ground truth into ``out_dir``.
 
     Parameters
@@ -150,6 +150,8 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
     frames, fps : motion length (video frame i = motion frame i, i = 0..frames-1) and rate.
     seed : everything random (clothing, room, camera jitter, Cycles noise) derives from it.
     actor : :class:`ActorParams` (its own ``seed`` is replaced by ``seed`` when left at 0).
+    ring : with ``rig`` None, :func:`generate_rig` keywords for the generated ring, e.g.
+          ``{"radius": 3.6, "heights": (2.8, 3.4)}`` for cameras on a low ceiling looking down.
     rig : None, a calibration file path, a list of core.camera.Camera, or a bpy Scene whose rig
           cameras are used.  Cameras are renamed cam01.. in order; distortion is dropped (the
           renders are ideal pinhole images and calib.toml says so).
@@ -215,7 +217,7 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
             mid = 0.5 * (J[:, :, :2].reshape(-1, 2).min(0) + J[:, :, :2].reshape(-1, 2).max(0))
             target = np.array([mid[0], mid[1], chest[2] + 0.1])
             if given is None:
-                cams = generate_rig(n_cameras, (W, H), capture_points(J), target, seed=seed)
+                cams = generate_rig(n_cameras, (W, H), capture_points(J), target, seed=seed, **(ring or {}))
                 original = [c.name for c in cams]
             else:
                 original = [o for o, _ in given]

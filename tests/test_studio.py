@@ -265,6 +265,12 @@ def test_generated_rig_sees_the_whole_capture_volume():
             assert (uv.min(0) > [0, 0]).all() and (uv.max(0) < [799, 599]).all()
             # the margin is tight: some point reaches past 80 % of the half-size
             assert (np.abs(uv - [399.5, 299.5]) / [400, 300]).max() > 0.8
+    # a ring under a low ceiling (bench --high-rig): the same framing, 20-30 degrees down
+    for c in T.generate_rig(4, (800, 600), pts, (0, 0, 1.2), seed=5, radius=3.6, heights=(2.8, 3.4)):
+        assert 2.8 <= c.center[2] <= 3.4 and 3.2 < np.linalg.norm(c.center[:2]) < 4.0
+        assert 18 < np.degrees(np.arctan2(c.center[2] - 1.2, np.linalg.norm(c.center[:2]))) < 32
+        uv = c.project(pts)
+        assert (uv.min(0) > [0, 0]).all() and (uv.max(0) < [799, 599]).all()
 
 
 def test_rehearse_operator_uses_the_scene_cameras(tmp_path):
