@@ -626,6 +626,30 @@ def fit_cameras_to_footage(cameras, sources, what="footage"):
     return out, notes
 
 
+def open_plate(path, cam):
+    """``(source, note)``: camera ``cam``'s empty-room plate ``path`` at the camera's image
+    size.  A plate of the camera's size is read as it is (note None).  A plate that is
+    the same picture at another resolution (the full-resolution plate of a proxy take) is
+    resized on reading (:class:`ScaledSource`), and ``note`` says so.  Anything else
+    (cropped, padded, another picture) raises FootageError naming the camera, the file
+    and both sizes: a plate is compared pixel by pixel with the footage, so it is never
+    taken as cropped or padded."""
+    try:
+        src = FrameSource(path)
+    except MocapInputError as e:
+        raise FootageError(f"plate of camera {cam.name}: {e}") from e
+    size, want = tuple(src.size), tuple(int(v) for v in cam.size)
+    if size == want:
+        return src, None
+    sx, sy = want[0] / size[0], want[1] / size[1]
+    if abs(sx - sy) <= 1.0 / min(size):           # the same aspect, to a pixel's rounding
+        return ScaledSource(src, want), (f"camera {cam.name!r}: plate {src.path} is {size[0]}x{size[1]}, "
+                                         f"the footage {want[0]}x{want[1]}: resized on reading")
+    src.close()
+    raise FootageError(f"plate {path} of camera {cam.name} is {size[0]}x{size[1]}, the camera's footage "
+                       f"{want[0]}x{want[1]}: not the same picture at another resolution")
+
+
 def parse_frame_range(text, n):
     """Parse ``"A:B"`` into ``range(A, B)`` over ``n`` frames (0-based, half-open).
 

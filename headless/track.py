@@ -16,7 +16,8 @@ different times are aligned with ``--offset NAME=K`` (camera NAME's frame K is t
 frame 0).  Footage whose image size is not the calibration's
 is fitted when it is the same picture at another resolution (the intrinsics scaled) or a
 few pixels cropped or padded at its right / bottom edge (codecs pad 1080 to 1088); what
-was done is printed as a warning and kept in ``report.json``, anything else is refused.  Frames are 0-based video frame indices,
+was done is printed as a warning and kept in ``report.json``, anything else is refused.
+A plate at another resolution than its footage (same picture) is resized on reading.  Frames are 0-based video frame indices,
 ``A:B`` half-open.  Everything is checked before anything is written; the outputs are
 written into a temporary folder and moved into DIR at the end, so a failure leaves no
 half-written output (and an existing DIR's other files untouched).
@@ -34,7 +35,8 @@ from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, 
                              working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
-from ..core.video import align_footage, fit_cameras_to_footage, open_footage, parse_frame_range, take_fps
+from ..core.video import (align_footage, fit_cameras_to_footage, open_footage, open_plate, parse_frame_range,
+                          take_fps)
 
 HELP = "track a take (calibration + videos) and write .blend, BVH, TRC and a report"
 NEEDS_ADDON = True
@@ -167,17 +169,18 @@ def run(args):
     plates = None
     if args.plate:
         pl = _footage_arg(args.plate, cameras, "plate")
-        from ..core.video import FrameSource
         plates = []
-        for cam, path in zip(cameras, pl):
-            try:
-                src = FrameSource(path)
-            except MocapInputError as e:
-                raise FootageError(f"plate for camera {cam.name}: {e}") from e
-            if src.size != cam.size:
-                raise FootageError(f"plate {path} for camera {cam.name} is {src.size[0]}x{src.size[1]}, "
-                                   f"the camera is {cam.size[0]}x{cam.size[1]}")
-            plates.append(src)
+        try:
+            for cam, path in zip(cameras, pl):
+                src, note = open_plate(path, cam)
+                plates.append(src)
+                if note:
+                    size_notes.append(note)
+                    print(f"warning: {note}", file=sys.stderr, flush=True)
+        except MocapInputError:
+            for s in sources + plates:
+                s.close()
+            raise
     frames = parse_frame_range(args.frames, sources[0].frame_count)
     work = WORK_ACTOR_PX if getattr(args, "work_actor_px", None) is None else int(args.work_actor_px)
     if work < 0:

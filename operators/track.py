@@ -42,7 +42,7 @@ from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, learnt_from_take, observe,
                              scaled_sources, take_config, track_loop, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
-from ..core.video import FrameSource
+from ..core.video import FrameSource, open_plate
 from .import_rig import rig_objects
 
 #: residuals that are not finite (no visible contour sample) are keyed as this (px)
@@ -109,11 +109,7 @@ class TakeInputs:
                 if p is None:
                     plates.append(None)
                     continue
-                src = FrameSource(p)
-                plates.append(src)
-                if tuple(src.size) != tuple(cam.size):
-                    raise FootageError(f"plate {p} of camera {cam.name} is {src.size[0]}x{src.size[1]}, "
-                                       f"the camera is {cam.size[0]}x{cam.size[1]}")
+                plates.append(open_plate(p, cam)[0])
         except Exception:
             for s in sources + [q for q in plates if q is not None]:
                 s.close()

@@ -359,3 +359,26 @@ def test_take_fps_comes_from_the_footage_or_the_user(tmp_path, mp4):
     for bad in (0.0, -5.0, float("nan")):
         with pytest.raises(MocapInputError, match="frame rate"):
             take_fps(["left", "right"], srcs, bad)
+
+
+def test_a_plate_at_another_resolution_is_resized_else_refused(tmp_path):
+    """A proxy take's full-resolution plate is the same picture at another resolution:
+    resized on reading, and said; a plate of another shape is refused naming the camera,
+    the file and both sizes."""
+    from markerless_mocap.core.video import ScaledSource, open_plate
+    cam = _calibrated((1920, 1080)).resized((960, 540))
+    big = tmp_path / "big"
+    _write_seq(big, ["p0.png", "p1.png"], size=(1920, 1080))
+    src, note = open_plate(str(big), cam)
+    assert isinstance(src, ScaledSource) and src.size == (960, 540) and src.read(1).shape == (540, 960, 3)
+    assert "plate" in note and "1920x1080" in note and "960x540" in note
+    same = tmp_path / "same"
+    _write_seq(same, ["p0.png"], size=(960, 540))
+    src, note = open_plate(str(same), cam)
+    assert note is None and not isinstance(src, ScaledSource)
+    odd = tmp_path / "odd"
+    _write_seq(odd, ["p0.png"], size=(960, 720))
+    with pytest.raises(FootageError, match=r"odd.*960x720.*960x540"):
+        open_plate(str(odd), cam)
+    with pytest.raises(FootageError, match="plate of camera"):
+        open_plate(str(tmp_path / "missing.mp4"), cam)
