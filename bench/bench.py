@@ -165,26 +165,15 @@ def main(argv=None):
                   f"{s['mpjpe_offset_removed_mm']:6.1f} mm, wrists/ankles {s['wrist_ankle_mm']:6.1f} mm, "
                   f"angles {s['angle_error_deg']:5.1f} deg, tracked {100 * s['tracked_fraction']:5.1f}%, "
                   f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
-    if a.others:
-        # other actors and another (generated) 4-camera rig, also from the frame-0 joints
-        for motion, height, girth, arm, leg, seed in AUTO_TAKES:
-            if motion not in a.motions.split(","):
-                continue
-            take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames)
-            for roll in ((), (1, 2)) if (arm, leg) != (1.0, 1.0) else ((),):
-                s = run_one(take, (0, 1, 2, 3), roll=roll)
-                s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, other rig" + (
-                    f", cameras {', '.join(str(i + 1) for i in roll)} rolled 90 deg)" if roll else ")")
-                rows.append(s)
-                print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
-                      f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
-    if a.high_rig:
-        for motion, height, girth, arm, leg, seed in HIGH_TAKES:
-            if motion not in a.motions.split(","):
-                continue
-            take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames, ring=HIGH_RING)
-            s = run_one(take, (0, 1, 2, 3))
-            s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, cameras 2.8-3.4 m up, 3.6 m away)"
+    # other actors and other (generated) 4-camera rigs, also from the frame-0 joints
+    for motion, height, girth, arm, leg, seed, ring in generated_takes(a.others, a.high_rig):
+        if motion not in a.motions.split(","):
+            continue
+        take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames, ring=ring)
+        for roll in ((), (1, 2)) if (arm, leg) != (1.0, 1.0) else ((),):
+            s = run_one(take, (0, 1, 2, 3), roll=roll)
+            s["motion"] = f"{motion} ({_actor(height, girth, arm, leg)}, {_rig(ring)}" + (
+                f", cameras {', '.join(str(i + 1) for i in roll)} rolled 90 deg)" if roll else ")")
             rows.append(s)
             print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
                   f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
@@ -276,6 +265,21 @@ SEGMENT_JOINTS = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper ar
                   "forearm": ("elbow", "wrist")}
 
 
+def generated_takes(others=True, high_rig=False):
+    """(motion, height, girth, arm, leg, seed, ring) of the takes on generated rigs:
+    :data:`AUTO_TAKES` on the default ring (ring None) when ``others``, then
+    :data:`HIGH_TAKES` on :data:`HIGH_RING` when ``high_rig``."""
+    return ([t + (None,) for t in AUTO_TAKES] if others else []) + \
+        ([t + (HIGH_RING,) for t in HIGH_TAKES] if high_rig else [])
+
+
+def _rig(ring):
+    if ring is None:
+        return "other rig"
+    lo, hi = ring["heights"]
+    return f"cameras {lo:g}-{hi:g} m up, {ring['radius']:g} m away"
+
+
 def _actor(height, girth, arm, leg):
     out = f"{height:.2f} m, girth {girth}"
     return out + (f", arms x{arm}, legs x{leg}" if (arm, leg) != (1.0, 1.0) else "")
@@ -323,8 +327,7 @@ def auto(a):
     from markerless_mocap.core.autoinit import auto_track_frames
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
     rows = []
-    takes = [t + (None,) for t in AUTO_TAKES] + ([t + (HIGH_RING,) for t in HIGH_TAKES] if a.high_rig else [])
-    for motion, height, girth, arm, leg, seed, ring in takes:
+    for motion, height, girth, arm, leg, seed, ring in generated_takes(True, a.high_rig):
         if a.motions and motion not in a.motions.split(","):
             continue
         take = ensure_auto_take(a.cache, motion, height, girth, arm, leg, seed, res, a.frames, ring=ring)
@@ -355,7 +358,7 @@ def auto(a):
             rows.append(s)
             errs = ", ".join(f"{k} {v:+.1f}" for k, v in s["length_error_cm"].items())
             print(f"{motion:5s} {label}, actor {_actor(height, girth, arm, leg)}"
-                  f"{', high rig' if ring else ''}: MPJPE {s['mpjpe_mm']:.1f} mm, "
+                  f"{', ' + _rig(ring) if ring else ''}: MPJPE {s['mpjpe_mm']:.1f} mm, "
                   f"wrists/ankles {s['wrist_ankle_mm']:.1f} mm, lost {len(state.lost)}, lengths (cm) {errs}; "
                   f"limb/trunk cone girth {s['girth_ratio_median']:.2f} x generic (actor {girth}), "
                   f"confident {s['confident']}", flush=True)
