@@ -164,8 +164,6 @@ def run(args):
             s.close()
         raise
     size_notes = fps_notes + size_notes + ([length_note] if length_note else [])
-    for note in size_notes:
-        print(f"warning: {note}", file=sys.stderr, flush=True)
     plates = None
     if args.plate:
         pl = _footage_arg(args.plate, cameras, "plate")
@@ -174,13 +172,13 @@ def run(args):
             for cam, path in zip(cameras, pl):
                 src, note = open_plate(path, cam)
                 plates.append(src)
-                if note:
-                    size_notes.append(note)
-                    print(f"warning: {note}", file=sys.stderr, flush=True)
+                size_notes += [note] if note else []
         except MocapInputError:
             for s in sources + plates:
                 s.close()
             raise
+    for note in size_notes:
+        print(f"warning: {note}", file=sys.stderr, flush=True)
     frames = parse_frame_range(args.frames, sources[0].frame_count)
     work = WORK_ACTOR_PX if getattr(args, "work_actor_px", None) is None else int(args.work_actor_px)
     if work < 0:
