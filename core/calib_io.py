@@ -361,17 +361,14 @@ def _qattr(el, key, path, cam):
         raise CalibrationError(f"{path}: camera {cam!r}: <{el.tag} {key}={v!r}> is not a number") from None
 
 
-def _is_video_model(model):
-    return model is not None and "video" in model.lower()
-
-
 def load_qca(path, units="mm"):
     """Qualisys QTM calibration export ``.qca.txt`` (XML).
 
     Per ``<camera serial=... model=...>`` (camera name = serial):
 
     * image size from ``<fov_video left top right bottom>``: ``(right - left + 1,
-      bottom - top + 1)``;
+      bottom - top + 1)``; a camera with no ``<fov_video>`` (a marker-only camera may
+      lack one) takes its ``<fov_marker>``;
     * ``<intrinsic>``: ``focalLengthU/V`` and ``centerPointU/V`` are in 1/64 pixel:
       divided by 64, then the principal point is shifted by the window's ``left`` /
       ``top`` (``cx = centerPointU / 64 - left``);
@@ -385,8 +382,11 @@ def load_qca(path, units="mm"):
       (x right, y up, z backwards) in world coordinates, i.e. world -> Qualisys camera.
       OpenCV: ``R = diag(1, -1, -1) @ R_q``, ``t = -R @ C``.
 
-    Cameras whose ``model`` does not contain "video" (marker-only cameras: no footage)
-    and cameras with ``active="0"`` are **skipped** with a ``UserWarning`` naming them.
+    Every camera is loaded whatever its ``model`` (``"Miqus Video"``, a marker-only
+    ``"Oqus 7+"``, or ``"none"`` as in Pose2Sim's converted files); only the cameras the
+    file marks inactive (``active="0"``) are **skipped**, with a ``UserWarning`` naming
+    them.  Cameras that have no footage are left out when the footage is matched to the
+    cameras (``cli.py track --video NAME=PATH``), not here.
     ``units`` is the unit of the transform position (``"mm"`` per QTM; ``"auto"`` and
     ``"m"`` as in :func:`load_toml`).
     """
@@ -405,10 +405,12 @@ def load_qca(path, units="mm"):
     for i, el in enumerate(cam_els):
         name = el.get("serial") or f"camera_{i + 1}"
         model = el.get("model")
-        if not _is_video_model(model) or el.get("active", "1") == "0":
-            skipped.append(f"{name} (model={model!r}, active={el.get('active', '1')})")
+        if el.get("active", "1") == "0":
+            skipped.append(f"{name} (model={model!r})")
             continue
         fov = el.find("fov_video")
+        if fov is None:
+            fov = el.find("fov_marker")
         intr = el.find("intrinsic")
         tr = el.find("transform")
         for tag, e in (("fov_video", fov), ("intrinsic", intr), ("transform", tr)):
@@ -434,10 +436,10 @@ def load_qca(path, units="mm"):
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         cams.append(_make_camera(path, name, K, dist, R, -R @ C, size))
     if skipped:
-        warnings.warn(f"{path}: skipped {len(skipped)} non-video / inactive camera(s): "
+        warnings.warn(f"{path}: skipped {len(skipped)} inactive camera(s) (active=\"0\"): "
                       + ", ".join(skipped), UserWarning, stacklevel=3)
     if not cams:
-        raise CalibrationError(f"{path}: no active video camera in the calibration")
+        raise CalibrationError(f"{path}: no active camera in the calibration")
     _check_unique(cams, path)
     return _apply_units(cams, units, path)
 

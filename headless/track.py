@@ -9,8 +9,10 @@ cones instead of sizing a generic model again (with ``--init auto`` the model is
 found, oriented and posed; with ``--init-joints`` the pose is fitted to the joints with
 the model's lengths).
 
-Videos (and plates) are in the order of the cameras in the calibration file, or given
-as ``NAME=PATH`` with the camera's name.  Footage lengths may differ by a few frames (the
+Videos (and plates) are in the order of the cameras in the calibration file, one per
+camera, or given as ``NAME=PATH`` with the camera's name: then the cameras given no video
+are left out of the take, said as a warning (a Qualisys rig's marker-only cameras).
+Footage lengths may differ by a few frames (the
 take is the frames every camera has, said as a warning); cameras that started recording at
 different times are aligned with ``--offset NAME=K`` (camera NAME's frame K is the take's
 frame 0).  Footage whose image size is not the calibration's
@@ -46,7 +48,8 @@ def add_arguments(p):
     p.add_argument("--calib", required=True, action="append", metavar="FILE",
                    help="calibration (Pose2Sim/anipose TOML, EasyMocap yml pair: give both, Qualisys .qca.txt)")
     p.add_argument("--video", action="append", required=True, metavar="[NAME=]PATH",
-                   help="footage per camera, in calibration order or NAME=PATH")
+                   help="footage per camera, in calibration order or NAME=PATH (cameras given none "
+                        "are then left out)")
     p.add_argument("--plate", action="append", default=None, metavar="[NAME=]PATH",
                    help="empty-room plate per camera (optional; else the background is learnt from the take)")
     p.add_argument("--offset", action="append", default=None, metavar="NAME=K",
@@ -87,38 +90,58 @@ def add_arguments(p):
     p.add_argument("--quiet", action="store_true")
 
 
-def _footage_arg(values, cameras, what):
+def _footage_arg(values, cameras, what, leave_out=False, left_out=()):
+    """``(paths, cameras, note)`` from ``--video`` / ``--plate`` items: all paths in the
+    calibration's camera order, or all ``NAME=PATH``.  By order the counts must agree.  By
+    name, with ``leave_out`` (the videos), the cameras given none are left out of
+    ``cameras`` and ``note`` names them (a Qualisys rig's marker-only cameras have no video);
+    else every camera needs one.  ``left_out``: names of cameras already left out (named in
+    the error for footage given to one)."""
     if values is None:
-        return None
+        return None, cameras, None
     named = [v for v in values if "=" in v and not os.path.exists(v)]
     if named and len(named) != len(values):
         raise MocapInputError(f"--{what}: give all as NAME=PATH or none")
+    names = [c.name for c in cameras]
     if named:
         d = {}
-        names = [c.name for c in cameras]
         for v in values:
             k, path = v.split("=", 1)
+            if k in left_out:
+                raise FootageError(f"--{what} {v}: camera {k!r} has no --video, it is left out of the take")
             if k not in names:
                 raise FootageError(f"--{what} {v}: no camera named {k!r} in the calibration ({', '.join(names)})")
             d[k] = path
         missing = [n for n in names if n not in d]
+        if missing and leave_out:
+            kept = [c for c in cameras if c.name in d]
+            note = (f"camera(s) {', '.join(missing)} left out of the take: no --{what} NAME=PATH for them "
+                    f"(tracking with {', '.join(c.name for c in kept)})")
+            return [d[c.name] for c in kept], kept, note
         if missing:
             raise FootageError(f"--{what}: no footage for camera(s) {', '.join(missing)}")
-        return [d[n] for n in names]
+        return [d[n] for n in names], cameras, None
     if len(values) != len(cameras):
-        raise FootageError(f"--{what}: {len(values)} given for {len(cameras)} cameras "
-                           f"({', '.join(c.name for c in cameras)})")
-    return list(values)
+        stems = {os.path.splitext(os.path.basename(v.rstrip("/\\")))[0]: v for v in values}
+        ex = next((f"{n}={stems[n]}" for n in names if n in stems), f"{names[0]}=PATH")
+        raise FootageError(f"--{what}: {len(values)} given for {len(cameras)} cameras ({', '.join(names)}): "
+                           f"{', '.join(values)}.  Paths are matched to the cameras in calibration order: "
+                           f"give one per camera, or give each as NAME=PATH (--{what} {ex})"
+                           + ("; the cameras given none are then left out" if leave_out else ""))
+    return list(values), cameras, None
 
 
-def _offsets_arg(values, cameras):
-    """Per-camera frame offsets (camera order) from ``--offset NAME=K`` items (None: none given)."""
+def _offsets_arg(values, cameras, left_out=()):
+    """Per-camera frame offsets (camera order) from ``--offset NAME=K`` items (None: none given);
+    ``left_out`` as in :func:`_footage_arg`."""
     if not values:
         return None
     names = [c.name for c in cameras]
     off = dict.fromkeys(names, 0)
     for v in values:
         k, sep, n = v.partition("=")
+        if sep and k in left_out:
+            raise MocapInputError(f"--offset {v}: camera {k!r} has no --video, it is left out of the take")
         if not sep or k not in off:
             raise MocapInputError(f"--offset {v}: expected NAME=K with NAME one of {', '.join(names)}")
         try:
@@ -145,9 +168,10 @@ def run(args):
     calib = args.calib
     if len(calib) > 2:
         raise MocapInputError("--calib: one file, or two for an EasyMocap intri/extri pair")
-    cameras = load_calibration(calib[0], extra=calib[1] if len(calib) > 1 else None, units=args.units)
-    videos = _footage_arg(args.video, cameras, "video")
-    offsets = _offsets_arg(getattr(args, "offset", None), cameras)
+    rig = load_calibration(calib[0], extra=calib[1] if len(calib) > 1 else None, units=args.units)
+    videos, cameras, left_out_note = _footage_arg(args.video, rig, "video", leave_out=True)
+    dropped = [c.name for c in rig if c.name not in {k.name for k in cameras}]
+    offsets = _offsets_arg(getattr(args, "offset", None), cameras, dropped)
     fps_arg = getattr(args, "fps", None)
     sources = open_footage(videos, cameras, check_size=False, same_length=False, fps=None,
                            fps_tolerance=float("inf") if fps_arg else 1e-3)
@@ -163,10 +187,11 @@ def run(args):
         for s in sources:
             s.close()
         raise
-    size_notes = fps_notes + size_notes + ([length_note] if length_note else [])
+    size_notes = (([left_out_note] if left_out_note else []) + fps_notes + size_notes
+                  + ([length_note] if length_note else []))
     plates = None
     if args.plate:
-        pl = _footage_arg(args.plate, cameras, "plate")
+        pl, _, _ = _footage_arg(args.plate, cameras, "plate", left_out=dropped)
         plates = []
         try:
             for cam, path in zip(cameras, pl):

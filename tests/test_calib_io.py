@@ -182,28 +182,68 @@ def test_easymocap_non_rotation(tmp_path):
         load_calibration(tmp_path / "extri.yml")
 
 
-def test_qualisys_video_cameras_window_and_axes():
+def _user_warnings(w):
+    return [str(x.message) for x in w if issubclass(x.category, UserWarning)]
+
+
+def test_qualisys_every_camera_window_and_axes():
+    """Every active camera loads, whatever its model: the marker-only Oqus too (it has no
+    <fov_video>: its window is its <fov_marker>)."""
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         cams = load_calibration(p("qualisys.qca.txt"))
-    assert [c.name for c in cams] == ["21001", "21002"]  # the Oqus marker camera is skipped
-    assert any("30777" in str(x.message) for x in w)
-    a, b = cams
-    assert a.size == (1920, 1080) and b.size == (1280, 720)
+    assert [c.name for c in cams] == ["21001", "30777", "21002"]   # file order
+    assert _user_warnings(w) == []                                  # nothing skipped
+    a, m, b = cams
+    assert a.size == (1920, 1080) and b.size == (1280, 720) and m.size == (4096, 3072)
     np.testing.assert_allclose(a.K, [[1710.25, 0, 962.75], [0, 1712.5, 538.5], [0, 0, 1]])
     np.testing.assert_allclose(b.K, [[1600.0, 0, 645.0], [0, 1598.0, 355.0], [0, 0, 1]])
+    np.testing.assert_allclose(m.K, [[2812.5, 0, 2048.0], [0, 2812.5, 1536.0], [0, 0, 1]])
     np.testing.assert_allclose(a.dist, [-0.045, 0.1396, 0.0006, -0.0004, 0.0])  # as stored
     np.testing.assert_allclose(a.center, [5.0, 1.0, 2.5], atol=1e-12)
     np.testing.assert_allclose(b.center, [-1.0, 4.5, 2.0], atol=1e-12)
+    np.testing.assert_allclose(m.center, [-3.0, -2.0, 2.8], atol=1e-12)
+    # the Oqus' Qualisys axes are the world's (z backwards = up): it looks straight down
+    np.testing.assert_allclose(m.R, np.diag([1.0, -1.0, -1.0]), atol=1e-12)
+    assert m.in_front(np.array([[-3.0, -2.0, 0.0]]))[0]
     for c, eye in ((a, (5.0, 1.0, 2.5)), (b, (-1.0, 4.5, 2.0))):
         np.testing.assert_allclose(c.R, look_at_rotation(eye, (0, 0, 1.0)), atol=1e-8)
         np.testing.assert_allclose(c.R @ c.R.T, np.eye(3), atol=1e-12)
         _looks_at(c)
 
 
+def test_qualisys_model_none_cameras_load():
+    """Pose2Sim's converted files say model="none" for every camera: they are cameras."""
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        cams = load_calibration(p("qualisys_model_none.qca.txt"))
+    assert _user_warnings(w) == []
+    assert len(cams) == 3 and [c.name for c in cams] == ["21001", "30777", "21002"]
+    ref = load_calibration(p("qualisys.qca.txt"))          # the same cameras, other models
+    for c, r in zip(cams, ref):
+        assert c.isclose(r, atol=1e-12), (c, r)
+
+
+def test_qualisys_inactive_cameras_are_skipped_and_named(tmp_path):
+    with pytest.warns(UserWarning) as w:
+        cams = load_calibration(p("qualisys_inactive.qca.txt"))
+    assert [c.name for c in cams] == ["21001", "30777"]
+    msgs = _user_warnings(w)
+    assert len(msgs) == 1
+    assert "qualisys_inactive.qca.txt" in msgs[0] and "21002" in msgs[0] and "inactive" in msgs[0]
+    assert "21001" not in msgs[0] and "30777" not in msgs[0]
+    ref = {c.name: c for c in load_calibration(p("qualisys.qca.txt"))}
+    for c in cams:
+        assert c.isclose(ref[c.name], atol=1e-12)
+    none_active = tmp_path / "none_active.qca.txt"
+    none_active.write_text(open(p("qualisys.qca.txt")).read().replace('active="1"', 'active="0"'))
+    with pytest.warns(UserWarning, match="skipped 3 inactive"):
+        with pytest.raises(CalibrationError, match="none_active.qca.txt: no active camera"):
+            load_calibration(none_active)
+
+
 def test_save_toml_round_trip(tmp_path):
-    with pytest.warns(UserWarning, match="30777"):
-        cams = load_calibration(p("qualisys.qca.txt"))
+    cams = load_calibration(p("qualisys.qca.txt"))
     rng = np.random.default_rng(4)
     cams.append(Camera("weird \"name\" é", [[900.5, 0, 300.25], [0, 880.0, 200.0], [0, 0, 1]],
                        rng.normal(scale=0.01, size=5), rodrigues(rng.normal(size=3)),
@@ -216,7 +256,7 @@ def test_save_toml_round_trip(tmp_path):
     for x, y in zip(cams, back):
         assert x.isclose(y, atol=1e-12, rtol=1e-12), (x, y)
     text = out.read_text()
-    assert "[metadata]" in text and text.count("fisheye = false") == 3
+    assert "[metadata]" in text and text.count("fisheye = false") == 4
     # translation is written in metres
     import tomllib
     d = tomllib.loads(text)

@@ -286,3 +286,97 @@ def test_the_take_frame_rate_is_the_footage_s_or_the_one_given(tmp_path):
 
     r = cli(*track_args(tmp_path / "zero", frames="0:1", extra=("--fps", "0")))
     assert r.returncode == 2 and "frame rate 0" in r.stderr and not (tmp_path / "zero").exists()
+
+
+# ------------------------------------------------------------- Qualisys rigs: more cameras than videos
+QCA = os.path.join(ROOT, "tests", "data", "calib", "qualisys.qca.txt")   # 21001, 30777 (marker-only), 21002
+
+
+def _demo_as_qca(path):
+    """The demo take's rig written as a Qualisys .qca.txt (model="none", as Pose2Sim writes them),
+    plus a marker-only Miqus M3 (no video) and an inactive camera."""
+    from markerless_mocap.core.calib_io import load_calibration
+    rows = []
+    cams = load_calibration(os.path.join(TAKE, "calib.toml"))
+    extra = [(cams[0], "21777", "Miqus M3", "1"), (cams[1], "21888", "Miqus Video", "0")]
+    for c, serial, model, active in [(c, c.name, "none", "1") for c in cams] + extra:
+        Rq = np.diag([1.0, -1.0, -1.0]) @ c.R
+        C = c.center * 1000.0
+        w, h = c.size
+        rot = " ".join(f'r{a + 1}{b + 1}="{Rq[a, b]!r}"' for a in range(3) for b in range(3))
+        k1, k2, p1, p2, k3 = c.dist
+        rows.append(
+            f'<camera active="{active}" serial="{serial}" model="{model}" viewrotation="0">'
+            f'<fov_video left="0" top="0" right="{w - 1}" bottom="{h - 1}"/>'
+            f'<transform x="{C[0]!r}" y="{C[1]!r}" z="{C[2]!r}" {rot}/>'
+            f'<intrinsic focalLengthU="{c.fx * 64!r}" focalLengthV="{c.fy * 64!r}" centerPointU="{c.cx * 64!r}" '
+            f'centerPointV="{c.cy * 64!r}" skew="0" radialDistortion1="{k1!r}" radialDistortion2="{k2!r}" '
+            f'radialDistortion3="{k3!r}" tangentalDistortion1="{p1!r}" tangentalDistortion2="{p2!r}"/></camera>')
+    path.write_text('<?xml version="1.0"?>\n<calibration><cameras>' + "".join(rows) + "</cameras></calibration>")
+    return cams
+
+
+def test_qca_footage_by_order_for_fewer_videos_than_cameras_names_cameras_and_videos(tmp_path):
+    """By order the counts must agree: the error names the cameras and the videos and says how
+    to give them by name (the marker-only camera 30777 now loads as a camera)."""
+    vids = [str(tmp_path / "21001.mp4"), str(tmp_path / "21002.mp4")]
+    r = cli("track", "--calib", QCA, "--video", vids[0], "--video", vids[1], "--init", "auto",
+            "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "--video: 2 given for 3 cameras (21001, 30777, 21002)" in r.stderr
+    assert f"{vids[0]}, {vids[1]}" in r.stderr
+    assert f"NAME=PATH (--video 21001={vids[0]})" in r.stderr and "given none are then left out" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_qca_named_footage_leaves_out_the_cameras_without_video():
+    from markerless_mocap.core.calib_io import load_calibration
+    from markerless_mocap.core.errors import FootageError, MocapInputError
+    from markerless_mocap.headless.track import _footage_arg, _offsets_arg
+    rig = load_calibration(QCA)
+    paths, cams, note = _footage_arg(["21002=b.mp4", "21001=a.mp4"], rig, "video", leave_out=True)
+    assert paths == ["a.mp4", "b.mp4"] and [c.name for c in cams] == ["21001", "21002"]   # calibration order
+    assert note.startswith("camera(s) 30777 left out of the take: no --video NAME=PATH")
+    assert _footage_arg(["21001=a.mp4", "30777=m.mp4", "21002=b.mp4"], rig, "video", leave_out=True) == \
+        (["a.mp4", "m.mp4", "b.mp4"], rig, None)
+    # plates and offsets follow the cameras kept: one given to a left-out camera is refused, naming it
+    with pytest.raises(FootageError, match="--plate 30777=p.mp4: camera '30777' has no --video"):
+        _footage_arg(["21001=p.mp4", "30777=p.mp4"], cams, "plate", left_out=["30777"])
+    with pytest.raises(FootageError, match="--plate: no footage for camera.s. 21002"):
+        _footage_arg(["21001=p.mp4"], cams, "plate", left_out=["30777"])
+    with pytest.raises(MocapInputError, match="--offset 30777=3: camera '30777' has no --video"):
+        _offsets_arg(["30777=3"], cams, ["30777"])
+    assert _offsets_arg(["21002=3"], cams, ["30777"]) == [0, 3]
+    with pytest.raises(FootageError, match="--video: 1 given for 3 cameras"):
+        _footage_arg(["a.mp4"], rig, "video", leave_out=True)
+
+
+def test_qca_rig_with_a_marker_only_camera_tracks_with_the_named_videos(tmp_path):
+    """A Qualisys file with the take's 4 cameras (model="none"), a marker-only camera and an
+    inactive one; videos and plates given by name: the marker-only camera is left out and
+    said, the inactive one is skipped and said, the take is tracked with the 4 cameras."""
+    calib = tmp_path / "rig.qca.txt"
+    cams = _demo_as_qca(calib)
+    from markerless_mocap.core.calib_io import load_calibration
+    with pytest.warns(UserWarning, match=r"skipped 1 inactive camera\(s\).*21888"):
+        back = load_calibration(calib)
+    assert [c.name for c in back] == list(CAMS) + ["21777"]
+    for a, b in zip(cams, back):
+        assert a.isclose(b, atol=1e-9), (a, b)
+    args = ["track", "--calib", str(calib)]
+    for c in CAMS:
+        args += ["--video", f"{c}={os.path.join(TAKE, 'videos', c + '.mp4')}",
+                 "--plate", f"{c}={os.path.join(TAKE, 'plates', c + '.mp4')}"]
+    out = tmp_path / "out"
+    r = cli(*args, "--init-joints", os.path.join(TAKE, "gt", "init_joints.json"), "--frames", "0:1",
+            "--no-blend", "--quiet", "--out", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    note = "camera(s) 21777 left out of the take: no --video NAME=PATH for them"
+    assert f"warning: {note}" in r.stderr
+    assert "skipped 1 inactive camera(s)" in r.stderr and "21888" in r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["cameras"] == list(CAMS) and any(w.startswith(note) for w in rep["warnings"])
+    assert rep["lost"] == [], rep["residual_px"]
+    est = read_trc(str(out / "take.trc"))["positions"]
+    s = evaluate.summary(est, read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:1])
+    assert s["mpjpe_mm"] < 60.0, s
