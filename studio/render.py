@@ -13,6 +13,7 @@ import tempfile
 
 import bpy
 
+from ..core.errors import MocapInputError
 from ..core.fileio import atomic_path
 
 DEFAULT_SAMPLES = 2
@@ -58,12 +59,16 @@ def _setup_grain(scene, grain):
     scene.render.use_compositing = True
 
 
-def configure(scene, resolution=(800, 600), fps=30, samples=None, seed=0, grain=0.1, threads=0):
+def configure(scene, resolution=(800, 600), fps=30, samples=None, seed=0, grain=0.1, threads=0, shutter=None):
     """Set Cycles (CPU) and output settings on ``scene``.  Returns a dict of the settings used.
 
     resolution : (width, height) pixels; fps : frames per second (non-integer via fps_base);
     samples : max samples per pixel (adaptive); grain : fraction of the raw (noisy) render mixed
     back after denoising (0 = fully denoised); threads : 0 = all cores.
+    shutter : exposure time in seconds (e.g. 1 / 60, a phone's or action camera's indoor
+    shutter at 30 fps) rendered as Cycles motion blur (``motion_blur_shutter`` = shutter * fps
+    frames, centred on the frame: frame i's ground truth is the middle of its exposure), or
+    None: no motion blur (an instantaneous shutter).
     """
     samples = int(samples or DEFAULT_SAMPLES)
     r = scene.render
@@ -114,8 +119,16 @@ def configure(scene, resolution=(800, 600), fps=30, samples=None, seed=0, grain=
     r.pixel_aspect_x = r.pixel_aspect_y = 1.0
     r.use_border = False
     r.film_transparent = False
-    r.use_motion_blur = False
     f = float(fps)
+    if shutter is not None:
+        shutter = float(shutter)
+        if not 0 < shutter * f <= 1:
+            raise MocapInputError(f"studio: shutter {shutter:g} s at {f:g} fps: give 0 < shutter <= one frame ({1 / f:g} s)")
+    r.use_motion_blur = shutter is not None
+    if shutter is not None:
+        r.motion_blur_shutter = shutter * f
+        r.motion_blur_position = "CENTER"
+        c.rolling_shutter_type = "NONE"
     r.fps = max(1, int(round(f)))
     r.fps_base = r.fps / f
     scene.view_settings.view_transform = "Standard"
@@ -134,7 +147,9 @@ def configure(scene, resolution=(800, 600), fps=30, samples=None, seed=0, grain=
     return {"engine": "CYCLES", "device": "CPU", "samples": samples, "adaptive_threshold": 0.05,
             "max_bounces": 2, "denoiser": "OPENIMAGEDENOISE", "grain": grain,
             "pixel_filter": "BLACKMAN_HARRIS 1.5px", "persistent_data": True,
-            "codec": "H264 mp4 (crf HIGH, gop 12, no B-frames)", "view_transform": "Standard"}
+            "codec": "H264 mp4 (crf HIGH, gop 12, no B-frames)", "view_transform": "Standard",
+            "shutter_s": shutter, "motion_blur": (None if shutter is None else
+                                                  {"shutter_frames": round(shutter * f, 6), "position": "CENTER"})}
 
 
 def render_video(scene, cam_obj, path, frame_start, frame_end):

@@ -138,7 +138,7 @@ def _remove_scene(scene):
 
 def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames=48, fps=30, seed=0,
               actor=None, rig=None, samples=None, grain=0.1, plate_frames=PLATE_FRAMES, progress=None,
-              keep_scene=False, ring=None):
+              keep_scene=False, ring=None, shutter=None):
     """Render a synthetic multi-camera take with exact ground truth into ``out_dir``.
 
     Parameters
@@ -156,6 +156,8 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
           cameras are used.  Cameras are renamed cam01.. in order; distortion is dropped (the
           renders are ideal pinhole images and calib.toml says so).
     samples : Cycles max samples (default render.DEFAULT_SAMPLES); grain: raw noise mixed back.
+    shutter : exposure time in seconds rendered as motion blur (e.g. 1 / 60), None: none
+          (``render.configure``); recorded in take.json's "render" entry.
     progress : optional callable(fraction in [0, 1], message).
 
     Returns the summary dict also written as ``take.json``.
@@ -170,6 +172,9 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
         raise MocapInputError(f"studio: need at least 3 frames, got {frames}")
     if not fps > 0:
         raise MocapInputError(f"studio: fps must be positive, got {fps}")
+    if shutter is not None and not 0 < float(shutter) * fps <= 1:
+        raise MocapInputError(f"studio: shutter {shutter:g} s at {fps:g} fps: give 0 < shutter <= one frame "
+                              f"({1 / fps:g} s)")
     W, H = int(resolution[0]), int(resolution[1])
     if W < 16 or H < 16:
         raise MocapInputError(f"studio: resolution {W}x{H} too small")
@@ -231,7 +236,8 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
             cap_r = float(np.linalg.norm(flat - mid, axis=1).max()) + 0.35
             room = build_room(seed, [c.center for c in cams], cap_r, (mid[0], mid[1], 0.0))
 
-            settings = configure(scene, cams[0].size, fps, samples=samples, seed=seed, grain=grain)
+            settings = configure(scene, cams[0].size, fps, samples=samples, seed=seed, grain=grain,
+                                 shutter=shutter)
             n = len(objs)
             timing = {}
             for i, ob in enumerate(objs):
