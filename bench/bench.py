@@ -1,7 +1,7 @@
 """Benchmark: accuracy and speed of the tracker on the studio's synthetic takes.
 
     python bench/bench.py [--motions arms,walk,kick] [--cameras 4,6 | --camera-sets '1,3,5;1,2'] [--resolution 800x600]
-                          [--frames 40] [--cache cache/takes] [--json out/bench.json]
+                          [--frames 40] [--cache cache/takes] [--json out/bench.json] [--film noise,h264,all]
 
 For each motion a 6-camera take is rendered once (cached, cameras every 60 degrees on a
 ring), and a 4-camera take of another actor (other height and build) on a generated rig; the 4-camera rows use cameras 1, 2, 3, 5 of the same renders: any 4 of the 6 hold
@@ -42,6 +42,25 @@ def ensure_take(cache, motion, resolution, frames, n_cameras=6):
     print(f"rendering {d} ...", flush=True)
     make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=0)
     return d
+
+
+def ensure_filmed(take, name, seed=0):
+    """``take`` re-filmed through the camera condition ``name`` of studio.film.CONDITIONS
+    (cached beside it as ``<take>_film-<name>``; re-filmed when missing or made with other
+    settings) -> (folder, its take.json "film" entry)."""
+    from markerless_mocap.studio import film as F
+    kw = dict(F.CONDITIONS[name], seed=seed)
+    d = f"{take}_film-{name}"
+    meta = os.path.join(d, "take.json")
+    film = None
+    if os.path.isfile(meta):
+        with open(meta, encoding="utf-8") as f:
+            film = json.load(f).get("film")
+    if film is None or film.get("asked") != F.asked(**kw):
+        print(f"re-filming {d} ...", flush=True)
+        film = F.refilm_take(take, d, **kw)
+    film["description"] = F.describe(**kw)
+    return d, film
 
 
 def open_take(take, cam_idx=None):
@@ -135,6 +154,10 @@ def main(argv=None):
     ap.add_argument("--lenses", action="store_true",
                     help="also the 4-camera arms take re-photographed through fisheye lenses (OpenCV's model, "
                          "focal x0.75) and, for the same actor size in pixels, through pinholes of focal x0.75")
+    ap.add_argument("--film", default=None, metavar="CONDITIONS",
+                    help="also each motion's take re-filmed through a camera (studio.film), tracked with the same "
+                         "cameras: comma-separated names of studio.film.CONDITIONS (noise, noise12, drift, flicker, "
+                         "h264, h264low; all: every effect at once)")
     ap.add_argument("--high-rig", action="store_true",
                     help="also takes of the generic actor seen by 4 cameras 2.8-3.4 m up and 3.6 m away "
                          "(looking down 20-30 degrees; with --auto: started automatically)")
@@ -144,18 +167,23 @@ def main(argv=None):
                     help="with --auto: also start each take automatically with the actor's body model, "
                          "calibrated once from joints marked on frame F (the truth + 1 cm seeded noise)")
     a = ap.parse_args(argv)
+    if a.film:
+        from markerless_mocap.studio.film import CONDITIONS
+        unknown = [n for n in a.film.split(",") if n not in CONDITIONS]
+        if unknown:
+            ap.error(f"--film: unknown condition(s) {', '.join(unknown)}; choose from {', '.join(CONDITIONS)}")
     if a.ablation:
         return ablation(a)
     if a.auto:
         return auto(a)
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
     rows = []
+    if a.camera_sets:
+        sets = [tuple(int(v) - 1 for v in t.split(",")) for t in a.camera_sets.split(";")]
+    else:
+        sets = [SUBSET4 if nc == 4 else tuple(range(nc)) for nc in (int(v) for v in a.cameras.split(","))]
     for motion in a.motions.split(","):
         take = ensure_take(a.cache, motion, res, a.frames)
-        if a.camera_sets:
-            sets = [tuple(int(v) - 1 for v in t.split(",")) for t in a.camera_sets.split(";")]
-        else:
-            sets = [SUBSET4 if nc == 4 else tuple(range(nc)) for nc in (int(v) for v in a.cameras.split(","))]
         for idx in sets:
             nc = len(idx)
             s = run_one(take, idx)
@@ -196,6 +224,20 @@ def main(argv=None):
             rows.append(s)
             print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
                   f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
+    if a.film:
+        for motion in a.motions.split(","):
+            take = ensure_take(a.cache, motion, res, a.frames)
+            for name in a.film.split(","):
+                d, film = ensure_filmed(take, name)
+                for idx in sets:
+                    s = run_one(d, idx)
+                    s["motion"] = f"{motion} (filmed: {name}: {film['description']})"
+                    s["film"] = {"condition": name, "kbps": {c: r.get("kbps_videos", {}).get("measured")
+                                                             for c, r in film["cameras"].items()}}
+                    rows.append(s)
+                    print(f"{s['motion']} {len(idx)} cams: MPJPE {s['mpjpe_mm']:6.1f} mm, wrists/ankles "
+                          f"{s['wrist_ankle_mm']:6.1f} mm, tracked {100 * s['tracked_fraction']:5.1f}%, "
+                          f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
     if a.hires:
         take = ensure_take(a.cache, "kick", (1600, 1200), a.frames, n_cameras=4)
         for work in (0, 400):
