@@ -482,6 +482,90 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     return out
 
 
+def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=60000, iterations=2,
+                     min_area=None, attach=None, down=(0.0, 1.0)):
+    """Actor silhouette from the model's expected projection and the image's colours:
+    bool (H, W).
+
+    For footage whose background model may hold the actor (no empty plate: a background
+    learnt from a take where he stays on his spot has him in it, so the plate's colour
+    test sees nothing there).  ``prior``: bool (H, W), the body model's projection at the
+    predicted pose (``rims.body_mask``).  GrabCut decides every pixel within ``band`` px
+    of the prior (default a tenth of the square root of its area, at least 4 px, about
+    3.5% of the actor's height in the image) with colour models of its own: probable
+    foreground inside the prior and wherever ``prob`` (the background model's P(fg),
+    optional) exceeds ``threshold``, probable background elsewhere in the band; beyond
+    the band, sure background, except the pieces of P(fg) > ``threshold`` connected to the
+    band (a limb that moved further than the prediction, where the background model does
+    see the actor), which are decided like the band.  Nothing is sure foreground, so a limb
+    that moved from where the prior put it is not kept there.  GrabCut runs on the band's bounding box
+    resized to at most ``max_px`` pixels.  Then the clean-up of :func:`silhouette`.
+    """
+    img = _as_bgr(img)
+    prior = np.asarray(prior, bool)
+    H, W = prior.shape
+    if img.shape[:2] != (H, W):
+        raise MocapInputError(f"prior_silhouette: prior {prior.shape} does not match the image {img.shape[:2]}")
+    if min_area is None:
+        min_area = max(20, int(0.0005 * H * W))
+    if attach is None:
+        attach = max(3, int(round(0.015 * max(H, W))))
+    area = int(prior.sum())
+    if area == 0:
+        return np.zeros((H, W), bool)
+    if band is None:
+        band = max(4, int(round(0.1 * np.sqrt(area))))
+    band = int(band)
+    near = cv2.dilate(prior.astype(np.uint8),
+                      cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))) > 0
+    fg = prior.copy()
+    if prob is not None:
+        # where the background model sees the actor (a limb that moved faster than the
+        # prediction, off the prior's band), it is reached too: the pieces of P(fg) > threshold
+        # connected to the band
+        cand = cv2.morphologyEx((np.asarray(prob, np.float32) > threshold).astype(np.uint8),
+                                cv2.MORPH_OPEN, _K3) > 0
+        n, lab = cv2.connectedComponents((near | cand).astype(np.uint8), connectivity=8)
+        hit = np.zeros(n, bool)
+        hit[np.unique(lab[prior])] = True
+        hit[0] = False
+        near = hit[lab]
+        fg |= near & cand
+    ys, xs = np.nonzero(near)
+    x0, x1 = max(0, xs.min() - 1), min(W, xs.max() + 2)
+    y0, y1 = max(0, ys.min() - 1), min(H, ys.max() + 2)
+    near, fg = near[y0:y1, x0:x1], fg[y0:y1, x0:x1]
+    mask = np.where(fg, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
+    mask[~near] = cv2.GC_BGD
+    crop = np.ascontiguousarray(img[y0:y1, x0:x1])
+    s = min(1.0, np.sqrt(max_px / float(crop.shape[0] * crop.shape[1])))
+    if s < 1.0:
+        sw, sh = max(2, int(round(crop.shape[1] * s))), max(2, int(round(crop.shape[0] * s)))
+        crop_s = cv2.resize(crop, (sw, sh), interpolation=cv2.INTER_AREA)
+        mask_s = cv2.resize(mask, (sw, sh), interpolation=cv2.INTER_NEAREST)
+    else:
+        crop_s, mask_s = crop, mask.copy()
+    is_fg = mask_s == cv2.GC_PR_FGD
+    if is_fg.all() or not is_fg.any() or (mask_s != cv2.GC_BGD).all():
+        res = fg
+    else:
+        bgm = np.zeros((1, 65), np.float64)
+        fgm = np.zeros((1, 65), np.float64)
+        cv2.setRNGSeed(GRABCUT_SEED)            # the silhouette is a function of the image (silhouette())
+        cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
+        res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
+        if s < 1.0:
+            res = cv2.resize(res_s, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR) > 127
+        else:
+            res = res_s > 0
+        res &= near
+    res = np.pad(res, 1)
+    res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
+    out = np.zeros((H, W), bool)
+    out[y0:y1, x0:x1] = _remove_small(res, min_area, attach=attach, down=down)[1:-1, 1:-1]
+    return out
+
+
 # --------------------------------------------------------------------------- colour edges
 def _structure_tensor(img, sigma, rho):
     """Derivative-of-Gaussian filters (sigma) per channel, channel-summed
@@ -707,16 +791,21 @@ class FrameFeatures:
 
 
 def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
-                     max_dist=50.0, refine=True, sil=None, down=(0.0, 1.0)):
+                     max_dist=50.0, refine=True, sil=None, down=(0.0, 1.0), prior=None):
     """Silhouette, colour edges masked by the silhouette dilated by
     ``edge_mask_dilate`` px (0: no mask), and the chamfer map of one camera image.
 
     img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (may be None if ``sil``,
-    a bool (H, W) silhouette, is given); down : the actor's down in the image
-    (``Camera.image_down``), for the silhouette's clean-up.  Returns FrameFeatures.
+    a bool (H, W) silhouette, or ``prior`` is given); down : the actor's down in the image
+    (``Camera.image_down``), for the silhouette's clean-up; prior : None, or the body
+    model's expected projection (bool (H, W)): the silhouette is then
+    :func:`prior_silhouette`'s.  Returns FrameFeatures.
     """
     img = _as_bgr(img)
     prob = None
+    if sil is None and prior is not None:
+        prob = bg.foreground_probability(img) if bg is not None else None
+        sil = prior_silhouette(img, prior, prob=prob, down=down)
     if sil is None:
         if bg is None:
             raise MocapInputError("compute_features: needs a background model or a silhouette")

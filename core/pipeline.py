@@ -22,6 +22,7 @@ from .errors import MocapInputError
 from .features import BackgroundModel, compute_features
 from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
+from .rims import body_mask
 from .sizing import save_body_model
 from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints, length_mismatch
 from .trc import write_trc
@@ -209,15 +210,31 @@ def outside_distance(sil, max_dist=100.0):
     return np.minimum(d, max_dist).astype(np.float32)
 
 
-def observe(images, cameras, bgs, pool=None):
-    """Features of one frame for every camera -> list of CameraObs."""
+def observe(images, cameras, bgs, pool=None, priors=None):
+    """Features of one frame for every camera -> list of CameraObs.  ``priors``: None, or
+    per camera the body model's expected projection (bool (H, W), :func:`model_priors`):
+    the silhouettes are then found around it (``features.prior_silhouette``)."""
     def one(ci):
-        f = compute_features(images[ci], bgs[ci], down=cameras[ci].image_down())
+        f = compute_features(images[ci], bgs[ci], down=cameras[ci].image_down(),
+                             prior=None if priors is None else priors[ci])
         return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette,
                          silhouette_contour(f.silhouette), outside_distance(f.silhouette))
     if pool is None:
         return [one(i) for i in range(len(cameras))]
     return list(pool.map(one, range(len(cameras))))
+
+
+def model_priors(skel, body, pose, cameras):
+    """The body model's projection at ``pose`` in every camera: list of bool (H, W)."""
+    R, o = body.world_frames(sk.forward_kinematics(skel, pose))
+    return [body_mask(c, R, o, body.a, body.b, body.k, body.h) for c in cameras]
+
+
+def use_model_prior(plates, model_prior=None):
+    """Whether the silhouettes are found around the model's predicted projection: by
+    default (``model_prior`` None) when no camera has a plate (the background is learnt from
+    the take and holds the actor where he stays on his spot); True / False force it."""
+    return learnt_from_take(plates) if model_prior is None else bool(model_prior)
 
 
 #: the tracker's pixel tolerances (near / lost thresholds) were set on studio takes where
@@ -346,7 +363,7 @@ MAX_MODEL_LENGTH_MISMATCH = 0.10
 
 
 def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
-                 skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX):
+                 skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX, model_prior=None):
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
@@ -361,7 +378,7 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     plates (or the take).  ``work_actor_px``: footage that shows the actor taller than
     this is tracked on frames resized to it (:func:`working_rig`; 0: full resolution).
     The tracker's pixel tolerances follow the actor's size in the images
-    (:func:`with_pixel_scale`).
+    (:func:`with_pixel_scale`).  ``model_prior``: see :func:`use_model_prior`.
     """
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
     cfg = take_config(config, cameras, sources)
@@ -385,25 +402,30 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
         bgs = background_models(plates, sources, frames)
     tracker = Tracker(skel, body, cfg)
     yield from track_loop(tracker, state, frames, lambda fi: [s.read(fi) for s in sources], cameras, bgs,
-                          pose0, plates=plates, init_joints=init_joints)
+                          pose0, plates=plates, init_joints=init_joints, model_prior=model_prior)
 
 
 def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=None, init_joints=None,
-               cancel=None):
+               cancel=None, model_prior=None):
     """The per-frame loop of :func:`track_frames` and of Blender's track job: for each of
     ``frames``, ``read_images(frame)`` (one image per camera), silhouettes and edges
     (:func:`observe`), the first frame initialised from ``pose0`` (the cones sized, a lost
     start warned of: :func:`start_warning`), the others tracked; each frame recorded in
     ``state`` (a :class:`TakeResult`).  ``cancel`` (a threading.Event) is checked before
-    each frame.  Yields ``(state, frame, FrameResult, joints (15, 3))``."""
+    each frame.  ``model_prior``: see :func:`use_model_prior` (the prior is the model at
+    ``pose0`` on the first frame, at the tracker's prediction after).
+    Yields ``(state, frame, FrameResult, joints (15, 3))``."""
     skel = tracker.skel
+    prior = use_model_prior(plates, model_prior)
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:
         for n, fi in enumerate(frames):
             if cancel is not None and cancel.is_set():
                 return
             t0 = time.perf_counter()
             images = read_images(fi)
-            obs = observe(images, cameras, bgs, pool)
+            priors = (model_priors(skel, tracker.body, pose0 if n == 0 else tracker.predict(), cameras)
+                      if prior else None)
+            obs = observe(images, cameras, bgs, pool, priors=priors)
             if n == 0:
                 res = tracker.initialise(obs, pose0, joints=init_joints, images=images)
                 state.body = tracker.body          # sized to the silhouettes (if configured)

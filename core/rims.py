@@ -181,3 +181,28 @@ def cone_surface_points(R, o, a, b, k, h, n_theta=24, n_z=6):
                   b[:, None, None] * w[..., None] * np.sin(th)[None, None],
                   np.broadcast_to(z[..., None], (len(a), n_z, n_theta))], -1)
     return o[:, None, None] + np.einsum("cij,cztj->czti", R, X)
+
+
+def body_mask(cam, R, o, a, b, k, h, n_theta=16, n_z=4):
+    """The cones' projection in ``cam``'s image: bool (H, W) (``cam.size`` = (W, H)).
+
+    Each truncated elliptical cone is convex, so its image is the convex hull of its
+    projected surface points (``cone_surface_points``; base and top rims sampled at
+    ``n_theta`` angles, ``n_z`` rings).  A cone with a point at or behind the camera's
+    centre is left out (its image is unbounded).  R (C, 3, 3), o (C, 3), a, b, k, h (C,)
+    as in :func:`compute_rims`."""
+    import cv2
+    w, hgt = cam.size
+    m = np.zeros((int(hgt), int(w)), np.uint8)
+    P = cone_surface_points(R, o, a, b, k, h, n_theta=n_theta, n_z=n_z)
+    C = len(a)
+    flat = P.reshape(-1, 3)
+    depth = cam.to_camera(flat)[:, 2].reshape(C, -1)
+    uv = cam.project(flat).reshape(C, -1, 2)
+    lim = 4.0 * max(w, hgt)
+    for c in range(C):
+        if np.any(depth[c] <= 1e-6) or not np.all(np.isfinite(uv[c])):
+            continue
+        pts = np.clip(np.round(uv[c]), -lim, lim).astype(np.int32)
+        cv2.fillConvexPoly(m, cv2.convexHull(pts), 1)
+    return m > 0

@@ -34,7 +34,7 @@ import time
 from ..core.calib_io import load_calibration
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames,
-                             working_cameras, write_take_outputs)
+                             use_model_prior, working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
 from ..core.video import (align_footage, fit_cameras_to_footage, open_footage, open_plate, parse_frame_range,
@@ -86,6 +86,11 @@ def add_arguments(p):
                    help="track footage in which a 1.75 m actor at the rig's centre looks taller than PX "
                         "pixels on frames resized so that he is PX tall: faster, less accurate (default "
                         f"{WORK_ACTOR_PX}: full resolution)")
+    p.add_argument("--model-prior", choices=("auto", "on", "off"), default="auto",
+                   help="find the silhouettes around the body model's predicted projection (colour "
+                        "segmentation in a band around it) instead of from the background model alone; "
+                        "auto: when no plate is given and the start is --init-joints (a background learnt from the "
+                        "take holds an actor who stays on his spot)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -218,6 +223,11 @@ def run(args):
         actor = load_body_model(args.body_model)
         config = dataclasses.replace(config, size_from_silhouettes=False)
         init_report["body_model_file"] = os.path.abspath(args.body_model)
+    prior = {"auto": None, "on": True, "off": False}[getattr(args, "model_prior", "auto")]
+    if args.init == "auto" and prior:
+        raise MocapInputError("--model-prior on needs a first pose (--init-joints or --body-model): "
+                              "the automatic start finds it from the silhouettes alone")
+    init_report["model_prior"] = args.init != "auto" and use_model_prior(plates, prior)
     if args.init == "auto":
         from ..core.autoinit import auto_track_frames
         tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
@@ -226,7 +236,7 @@ def run(args):
         _, joints = load_init_joints(args.init_joints, cameras)
         skel, body = actor if actor is not None else (None, None)
         tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
-                               config=config, work_actor_px=work, skel=skel, body=body)
+                               config=config, work_actor_px=work, skel=skel, body=body, model_prior=prior)
 
     out = os.path.abspath(args.out)
     parent = os.path.dirname(out)

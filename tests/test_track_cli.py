@@ -172,22 +172,50 @@ def test_the_body_model_of_a_take_starts_the_next_one(tracked, tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
-def test_without_plates_a_still_actor_is_reported(tracked, tmp_path):
-    """No --plate: the background is learnt from the footage, where the demo's actor (arms
-    only, feet and trunk still) is background too; the first frame is lost and the warning
-    says why, on stderr and in report.json.  With its plates the take has no warning."""
-    assert json.loads((tracked / "report.json").read_text())["warnings"] == []
-    a = track_args(tmp_path / "np", frames="0:2", extra=("--no-blend",))
+def _without_plates(out, frames, extra=()):
+    a = track_args(out, frames=frames, extra=("--no-blend", *extra))
     i = a.index("--plate")
     a = a[:i] + a[i + 2 * len(CAMS):]
     assert "--plate" not in a
-    r = cli(*a)
+    return a
+
+
+def test_without_plates_and_without_the_model_prior_a_still_actor_is_reported(tracked, tmp_path):
+    """No --plate and --model-prior off: the background is learnt from the footage, where the
+    demo's actor (arms only, feet and trunk still) is background too; the first frame is
+    lost and the warning says why, on stderr and in report.json.  With its plates the take
+    has no warning."""
+    assert json.loads((tracked / "report.json").read_text())["warnings"] == []
+    r = cli(*_without_plates(tmp_path / "np", "0:2", ("--model-prior", "off")))
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "np" / "report.json").read_text())
+    assert rep["model_prior"] is False
     assert 0 in rep["lost"] and len(rep["warnings"]) == 1
     w = rep["warnings"][0]
     assert w.startswith("frame 0: the first pose is flagged lost") and "no background plate" in w
     assert f"warning: {w}" in r.stderr
+
+
+def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_path):
+    """No --plate (default --model-prior auto): the silhouettes are segmented around the
+    model's predicted projection, so the still actor is seen: no frame lost, no warning, and
+    the joints within 30 mm of the truth on the first frames."""
+    r = cli(*_without_plates(tmp_path / "np", "0:4"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((tmp_path / "np" / "report.json").read_text())
+    assert rep["model_prior"] is True and rep["lost"] == [] and rep["warnings"] == []
+    est = read_trc(str(tmp_path / "np" / "take.trc"))["positions"]
+    gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:len(est)]
+    assert evaluate.summary(est, gt)["mpjpe_mm"] < 30.0
+
+
+def test_the_model_prior_needs_a_first_pose(tmp_path):
+    a = _without_plates(tmp_path / "auto", "0:2", ("--model-prior", "on"))
+    i = a.index("--init-joints")
+    a[i:i + 2] = ["--init", "auto"]
+    r = cli(*a)
+    assert r.returncode != 0 and "--model-prior on needs a first pose" in r.stderr
+    assert not (tmp_path / "auto").exists()
 
 
 def test_footage_at_another_size_than_calibrated_is_fitted_and_said(tracked, tmp_path):
