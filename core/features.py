@@ -399,6 +399,35 @@ _K3 = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 GRABCUT_SEED = 0
 
 
+def _grabcut(crop, mask, scale, iterations):
+    """cv2.grabCut of ``crop`` (uint8 (h, w, 3)) from the label ``mask`` (uint8 (h, w), GC_*),
+    run at ``scale`` (<= 1: the crop resized by INTER_AREA, the labels by nearest) and
+    brought back to (h, w): bool, or None when the labels leave grabCut nothing to decide
+    (every pixel, or none, foreground)."""
+    h, w = mask.shape
+    if scale != 1.0:
+        sw, sh = max(2, int(round(w * scale))), max(2, int(round(h * scale)))
+        crop_s = cv2.resize(crop, (sw, sh), interpolation=cv2.INTER_AREA)
+        mask_s = cv2.resize(mask, (sw, sh), interpolation=cv2.INTER_NEAREST)
+    else:
+        crop_s, mask_s = crop, mask.copy()
+    is_fg = (mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)
+    if is_fg.all() or not is_fg.any():
+        return None
+    bgm = np.zeros((1, 65), np.float64)
+    fgm = np.zeros((1, 65), np.float64)
+    # grabCut seeds its colour models with k-means++ drawn from OpenCV's RNG, which is
+    # per thread and advances with every call: without a fixed seed the same image gave
+    # another silhouette on its second call, or in another worker thread, and a take
+    # tracked differently from run to run (the automatic start's arms take: 17-25 mm)
+    cv2.setRNGSeed(GRABCUT_SEED)
+    cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
+    res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
+    if scale != 1.0:
+        return cv2.resize(res_s, (w, h), interpolation=cv2.INTER_LINEAR) > 127
+    return res_s > 0
+
+
 def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
                half_res_above=60000, iterations=1, prob=None, attach=None, down=(0.0, 1.0)):
     """Actor silhouette: bool (H, W).
@@ -446,30 +475,10 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     mask[sure_fg] = cv2.GC_FGD
     crop = np.ascontiguousarray(img[y0:y1, x0:x1])
     area = (y1 - y0) * (x1 - x0)
-    scale = 0.5 if area > half_res_above else 1.0
-    if scale != 1.0:
-        sw, sh = max(2, int(round((x1 - x0) * scale))), max(2, int(round((y1 - y0) * scale)))
-        crop_s = cv2.resize(crop, (sw, sh), interpolation=cv2.INTER_AREA)
-        mask_s = cv2.resize(mask, (sw, sh), interpolation=cv2.INTER_NEAREST)
-    else:
-        crop_s, mask_s = crop, mask.copy()
-    is_fg = (mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)
-    if is_fg.all() or not is_fg.any():
+    res = _grabcut(crop, mask, 0.5 if area > half_res_above else 1.0, iterations)
+    if res is None:
         res = fgc > 0
     else:
-        bgm = np.zeros((1, 65), np.float64)
-        fgm = np.zeros((1, 65), np.float64)
-        # grabCut seeds its colour models with k-means++ drawn from OpenCV's RNG, which is
-        # per thread and advances with every call: without a fixed seed the same image gave
-        # another silhouette on its second call, or in another worker thread, and a take
-        # tracked differently from run to run (the automatic start's arms take: 17-25 mm)
-        cv2.setRNGSeed(GRABCUT_SEED)
-        cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
-        res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
-        if scale != 1.0:
-            res = cv2.resize(res_s, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR) > 127
-        else:
-            res = res_s > 0
         res |= sure_fg
         res &= ~sure_bg
     # clean-up inside the box (everything outside is background); pad by 1 px so
@@ -539,25 +548,10 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     mask[~near] = cv2.GC_BGD
     crop = np.ascontiguousarray(img[y0:y1, x0:x1])
     s = min(1.0, np.sqrt(max_px / float(crop.shape[0] * crop.shape[1])))
-    if s < 1.0:
-        sw, sh = max(2, int(round(crop.shape[1] * s))), max(2, int(round(crop.shape[0] * s)))
-        crop_s = cv2.resize(crop, (sw, sh), interpolation=cv2.INTER_AREA)
-        mask_s = cv2.resize(mask, (sw, sh), interpolation=cv2.INTER_NEAREST)
-    else:
-        crop_s, mask_s = crop, mask.copy()
-    is_fg = mask_s == cv2.GC_PR_FGD
-    if is_fg.all() or not is_fg.any() or (mask_s != cv2.GC_BGD).all():
+    res = _grabcut(crop, mask, s, iterations) if (mask != cv2.GC_BGD).any() and (mask == cv2.GC_BGD).any() else None
+    if res is None:
         res = fg
     else:
-        bgm = np.zeros((1, 65), np.float64)
-        fgm = np.zeros((1, 65), np.float64)
-        cv2.setRNGSeed(GRABCUT_SEED)            # the silhouette is a function of the image (silhouette())
-        cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
-        res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
-        if s < 1.0:
-            res = cv2.resize(res_s, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR) > 127
-        else:
-            res = res_s > 0
         res &= near
     res = np.pad(res, 1)
     res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
