@@ -175,11 +175,12 @@ def fit_frame(inputs, scene_frame, skel, body, pose0, config=None):
     return Tracker(skel, body, with_pixel_scale(config, inputs.work_cameras)).initialise(obs, pose0)
 
 
-def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None):
+def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None, model_prior=None):
     """Generator over ``scene_frames``: yields ``(state, scene_frame, FrameResult, joints
     (15, 3))`` like ``core.pipeline.track_frames``; ``state`` is the same
     ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
-    ``cancel`` (a ``threading.Event``) is checked before each frame.  No bpy."""
+    ``cancel`` (a ``threading.Event``) is checked before each frame; ``model_prior`` as
+    ``core.pipeline.use_model_prior``'s.  No bpy."""
     cams = inputs.work_cameras
     sources, plates = inputs.open()
     try:
@@ -188,7 +189,7 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
         bgs = _backgrounds(inputs, sources, plates)
         yield from track_loop(Tracker(skel, body, cfg), state, scene_frames,
                               lambda f: inputs.read_images(sources, f), cams, bgs, pose0, plates=plates,
-                              cancel=cancel)
+                              cancel=cancel, model_prior=model_prior)
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()
@@ -222,6 +223,7 @@ class TrackJob:
     pose0: object
     object_name: str = ""
     config: object = None
+    model_prior: object = None     #: core.pipeline.use_model_prior's switch (None: without plates)
     step_hook: object = None
     queue: object = field(default_factory=queue.Queue)
     cancel_event: object = field(default_factory=threading.Event)
@@ -250,7 +252,8 @@ class TrackJob:
         self.started = time.perf_counter()
         try:
             for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
-                                               self.pose0, self.config, self.cancel_event):
+                                               self.pose0, self.config, self.cancel_event,
+                                               self.model_prior):
                 if len(state.frames) == 1 and state.body is not self.body:
                     self.queue.put(("body", state.body))
                 if len(state.frames) == 1:

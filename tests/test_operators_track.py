@@ -226,7 +226,10 @@ def test_track_panel_switches_reach_the_tracker(ready):
 
 def test_a_lost_first_frame_without_plates_is_reported(ready):
     """The worker passes core.pipeline.start_warning's text to the main thread: without
-    plates the tiny take's standing actor is learnt as background and the first frame is lost."""
+    plates and without the model prior the tiny take's standing actor is learnt as
+    background and the first frame is lost; with the prior (the default without plates,
+    as on the command line) the first fit's residual is much lower (100 -> 11 px; on this
+    200x150 take the frame is still flagged lost)."""
     from markerless_mocap.operators import track as T
     job = T.make_job(ready, ready.frame_start, ready.frame_start)
     assert any(p is not None for p in job.inputs.plates)     # the studio layout's plates were found
@@ -235,11 +238,18 @@ def test_a_lost_first_frame_without_plates_is_reported(ready):
     assert job.done and job.error is None and job.warnings == []
     job = T.make_job(ready, ready.frame_start, ready.frame_start)
     job.inputs.plates = [None] * len(job.inputs.plates)
+    job.model_prior = False
     job.start()
     job.wait(timeout=300)
     assert job.done and job.error is None and job.lost == [ready.frame_start]
     assert len(job.warnings) == 1 and "no background plate" in job.warnings[0]
     assert job.warnings[0].startswith(f"frame {ready.frame_start}: the first pose is flagged lost")
+    off = job.residuals[0]
+    job = T.make_job(ready, ready.frame_start, ready.frame_start)
+    job.inputs.plates = [None] * len(job.inputs.plates)
+    job.start()
+    job.wait(timeout=300)
+    assert job.done and job.error is None and job.residuals[0] < 0.7 * off
 
 
 def test_blender_tracks_like_the_command_line(ready):
