@@ -1,4 +1,4 @@
-"""The studio room (bpy): textured floor, three textured walls, clutter, sun + world light.
+"""The studio room (bpy): textured floor, three textured walls, clutter, lights (LIGHTINGS).
 
 Everything is procedural and seeded.  Clutter (boxes, a chair, a plant) is placed outside the
 central capture area and never between a camera and the capture volume (cylinder of radius
@@ -11,6 +11,17 @@ import bpy
 
 ROOM_HALF = 6.5          # walls at x = +-ROOM_HALF and y = +ROOM_HALF (the -Y side is open)
 WALL_HEIGHT = 3.6
+
+#: ``build_room(lighting=...)``: "studio" a sun 40-65 degrees up with soft shadows and a bright
+#: sky; "dim" no sun, one warm ceiling lamp and a dark sky (images about 60-80 grey levels);
+#: "hard" a low sharp sun (20-35 degrees up) casting long shadows, and a weak sky as fill
+LIGHTINGS = ("studio", "dim", "hard")
+HARD_ELEVATION_DEG = (20.0, 35.0)
+HARD_SUN = 4.0           # W/m^2 (the studio's sun is 3)
+HARD_FILL = 0.15         # world strength (the studio's is 0.8-1.1)
+DIM_LAMP_W = 240.0       # W, over a floor of reflectance DIM_FLOOR_ALBEDO
+DIM_FLOOR_ALBEDO = 0.33
+DIM_SKY = 0.06
 
 
 def _mat(name, nodes_fn):
@@ -73,7 +84,9 @@ def floor_material(rng):
         nt.links.new(noise.outputs["Color"], mix.inputs["B"])
         nt.links.new(mix.outputs["Result"], bsdf.inputs["Base Color"])
         bsdf.inputs["Roughness"].default_value = 0.45 if wood else 0.3
-    return _mat("studio_floor", build), ("wood" if wood else "tiles")
+    m = _mat("studio_floor", build)
+    m["albedo"] = float(np.mean(np.clip(base, 0, 1)))      # its brightest bricks' (lighting "dim" meters it)
+    return m, ("wood" if wood else "tiles")
 
 
 def wall_material(rng):
@@ -192,12 +205,17 @@ def _occludes(center, radius, cam_centers, capture_radius, capture_center):
 
 
 def build_room(seed=0, cam_centers=(), capture_radius=1.3, capture_center=(0.0, 0.0, 0.0), collection=None,
-               sun_strength=3.0):
+               sun_strength=3.0, lighting="studio"):
     """Build floor, walls, clutter and lights into ``collection`` (default: a new 'Studio Room').
 
     ``cam_centers``: camera centres (3,) in metres, used to keep clutter out of their view of
-    the capture volume.  Returns a dict describing the room (floor kind, clutter positions, light).
+    the capture volume.  ``lighting``: one of :data:`LIGHTINGS`.  Returns a dict describing the
+    room (floor kind, clutter positions, sun direction, and what ``lighting`` set when it is not
+    "studio").  The floor, walls and clutter are the same for every lighting.
     """
+    if lighting not in LIGHTINGS:
+        from ..core.errors import MocapInputError
+        raise MocapInputError(f"studio: unknown lighting {lighting!r}; choose one of {list(LIGHTINGS)}")
     rng = np.random.RandomState(int(seed) + 7)
     scene = bpy.context.scene
     if collection is None:
@@ -245,20 +263,77 @@ def build_room(seed=0, cam_centers=(), capture_radius=1.3, capture_center=(0.0, 
         _plant(c, rng, collection)
         items.append({"kind": "plant", "at": [round(float(v), 3) for v in c[:2]]})
 
-    # lights: a sun with soft shadows + a warm/cool world
+    # lights: a sun with soft shadows + a warm/cool world (drawn for every lighting, so the
+    # room's rng stays in step; "dim" and "hard" then change them from their own rng)
     sun = bpy.data.lights.new("studio_sun", "SUN")
     sun.energy = float(sun_strength * rng.uniform(0.85, 1.15))
     sun.angle = np.radians(rng.uniform(3, 8))
     sun.color = tuple(np.clip(1 - rng.uniform(0, 0.12, 3), 0, 1))
     so = bpy.data.objects.new("studio_sun", sun)
     elev, azim = np.radians(rng.uniform(40, 65)), rng.uniform(0, 2 * np.pi)
-    so.rotation_euler = (np.pi / 2 - elev, 0.0, azim)
-    collection.objects.link(so)
     world = bpy.data.worlds.new("studio_world")
     world.use_nodes = True
     bg = world.node_tree.nodes.get("Background")
     bg.inputs["Color"].default_value = tuple(np.r_[0.6 + rng.uniform(-0.1, 0.1, 3), 1.0])
     bg.inputs["Strength"].default_value = float(rng.uniform(0.8, 1.1))
     scene.world = world
-    return {"floor": fkind, "clutter": items, "sun_elevation_deg": round(float(np.degrees(elev)), 2),
-            "sun_azimuth_deg": round(float(np.degrees(azim)), 2), "collection": collection.name}
+    lights = _lighting(lighting, int(seed), sun, bg, capture_center, collection, fmat["albedo"])
+    if lighting == "hard":
+        elev, azim = np.radians(lights["sun_elevation_deg"]), np.radians(lights["sun_azimuth_deg"])
+    so.rotation_euler = (np.pi / 2 - elev, 0.0, azim)
+    if lighting == "dim":
+        bpy.data.objects.remove(so)          # no sun: the ceiling lamp and a dark sky only
+        bpy.data.lights.remove(sun)
+    else:
+        collection.objects.link(so)
+    sun_on = lighting != "dim"
+    out = {"floor": fkind, "clutter": items,
+           "sun_elevation_deg": round(float(np.degrees(elev)), 2) if sun_on else None,
+           "sun_azimuth_deg": round(float(np.degrees(azim)), 2) if sun_on else None, "collection": collection.name}
+    if lighting != "studio":
+        out["lighting"] = lights
+    return out
+
+
+def sun_direction(elevation_deg, azimuth_deg):
+    """Unit vector along which the room's sun light travels (world frame, pointing down), from
+    the ``sun_elevation_deg`` / ``sun_azimuth_deg`` that :func:`build_room` returns."""
+    e, a = np.radians(float(elevation_deg)), np.radians(float(azimuth_deg))
+    return np.array([-np.sin(a) * np.cos(e), np.cos(a) * np.cos(e), -np.sin(e)])
+
+
+def _lighting(lighting, seed, sun, bg, capture_center, collection, floor_albedo=DIM_FLOOR_ALBEDO):
+    """Change the studio's sun and world for ``lighting`` (see :data:`LIGHTINGS`); returns
+    what was set (recorded in take.json).  ``floor_albedo``: the floor's reflectance, which
+    sets the dim lamp's power (as a camera's exposure would follow the room's brightness)."""
+    if lighting == "studio":
+        return {"name": "studio"}
+    rng = np.random.RandomState(seed + 8)
+    if lighting == "hard":
+        # a low late-afternoon sun through the room's open (-Y) side: sun-sized disc (sharp
+        # shadows), 20-35 degrees up, within 20 degrees of +Y so the side walls' shadows stay
+        # clear of the capture area; the sky (the world) is the weak fill
+        elev = rng.uniform(*HARD_ELEVATION_DEG)
+        azim = rng.uniform(-20.0, 20.0)
+        sun.energy = float(HARD_SUN * rng.uniform(0.9, 1.1))
+        sun.angle = np.radians(0.53)
+        sun.color = (1.0, 0.9, 0.78)
+        bg.inputs["Strength"].default_value = float(HARD_FILL * rng.uniform(0.9, 1.1))
+        return {"name": "hard", "sun_energy": round(sun.energy, 3), "sun_angle_deg": 0.53,
+                "sun_elevation_deg": round(float(elev), 2), "sun_azimuth_deg": round(float(azim), 2),
+                "world_strength": round(bg.inputs["Strength"].default_value, 3)}
+    # dim: one warm ceiling lamp over the capture area, a dark evening sky through the open side;
+    # its power follows the floor's reflectance half-way, so that dark and light floors both give
+    # images of about 60-80 grey levels
+    lamp = bpy.data.lights.new("studio_lamp", "POINT")
+    lamp.energy = float(DIM_LAMP_W * np.sqrt(DIM_FLOOR_ALBEDO / floor_albedo) * rng.uniform(0.95, 1.05))
+    lamp.shadow_soft_size = 0.12
+    lamp.color = (1.0, 0.78, 0.55)
+    lo = bpy.data.objects.new("studio_lamp", lamp)
+    cc = np.asarray(capture_center, float)
+    at = (cc[0] + rng.uniform(-0.5, 0.5), cc[1] + rng.uniform(-0.5, 0.5), WALL_HEIGHT - 0.4)
+    lo.location = at
+    collection.objects.link(lo)
+    bg.inputs["Strength"].default_value = float(DIM_SKY * rng.uniform(0.9, 1.1))
+    return {"name": "dim", "lamp_watts": round(lamp.energy, 2), "lamp_at": [round(float(v), 3) for v in at],
+            "world_strength": round(bg.inputs["Strength"].default_value, 3)}
