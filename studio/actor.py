@@ -47,6 +47,36 @@ _TROUSERS = [(0.08, 0.10, 0.25), (0.15, 0.15, 0.15), (0.45, 0.38, 0.25), (0.25, 
 _SHOES = [(0.05, 0.05, 0.05), (0.85, 0.85, 0.85), (0.35, 0.20, 0.10), (0.60, 0.05, 0.05)]
 _HAIR = [(0.05, 0.035, 0.02), (0.25, 0.15, 0.07), (0.55, 0.40, 0.20), (0.02, 0.02, 0.02)]
 
+#: ``clothes=`` (make_materials, build_actor, make_take; None: the seeded colours): "black",
+#: "dark_grey", "white" a plain top and trousers of that reflectance (shoes to match);
+#: "floor" trousers of the floor's own material, "wall" a top of the walls' (both put on by
+#: :func:`wear` once the room exists); "bare" a tank top and shorts, skin on the arms and
+#: from mid-thigh down
+CLOTHES = ("black", "dark_grey", "white", "floor", "wall", "bare")
+#: diffuse reflectance (linear RGB) of the plain clothes
+PLAIN_CLOTHES = {"black": (0.02, 0.02, 0.021), "dark_grey": (0.07, 0.07, 0.072), "white": (0.75, 0.75, 0.72)}
+PLAIN_SPECULAR = 0.3      # Principled "Specular IOR Level" of the plain clothes (0.5: IOR 1.5)
+_PLAIN_SHOES = {"black": (0.02, 0.02, 0.02), "dark_grey": (0.05, 0.05, 0.05), "white": (0.8, 0.8, 0.8)}
+#: ``skin=`` 1..6: Fitzpatrick-like skin types I (very light) .. VI (very dark), approximate
+#: diffuse reflectance in linear RGB (red ~0.65 down to ~0.15, blue ~0.38 down to ~0.04, as
+#: measured skin spectra fall with melanin); a non-integer value interpolates
+SKIN_TYPES = {1: (0.66, 0.48, 0.38), 2: (0.58, 0.40, 0.30), 3: (0.47, 0.31, 0.21),
+              4: (0.35, 0.21, 0.13), 5: (0.23, 0.13, 0.08), 6: (0.14, 0.075, 0.045)}
+
+
+def skin_albedo(skin):
+    """Linear-RGB albedo of skin type ``skin`` (1..6, see :data:`SKIN_TYPES`)."""
+    from ..core.errors import MocapInputError
+    try:
+        v = float(skin)
+    except (TypeError, ValueError):
+        raise MocapInputError(f"studio: skin {skin!r} is not a number 1..6") from None
+    if not 1.0 <= v <= 6.0:
+        raise MocapInputError(f"studio: skin {skin!r} outside 1..6 (Fitzpatrick-like types I..VI)")
+    lo = min(int(np.floor(v)), 5)
+    w = v - lo
+    return (1 - w) * np.array(SKIN_TYPES[lo]) + w * np.array(SKIN_TYPES[lo + 1])
+
 
 @dataclass
 class ActorParams:
@@ -228,16 +258,29 @@ def _plain_material(name, color, roughness=0.5):
     return mat
 
 
-def make_materials(seed):
-    """Seeded clothing: dict role -> material, plus a dict describing the choices."""
+def make_materials(seed, clothes=None, skin=None):
+    """Seeded clothing: dict role -> material, plus a dict describing the choices.
+
+    ``clothes``: None (seeded colours) or one of :data:`CLOTHES`; ``skin``: None (a seeded
+    tone) or a skin type 1..6 (:func:`skin_albedo`).  The seeded draws are made either way,
+    so what neither replaces (hair, shoes, texture offsets) is the seed's."""
+    if clothes is not None and clothes not in CLOTHES:
+        from ..core.errors import MocapInputError
+        raise MocapInputError(f"studio: unknown clothes {clothes!r}; choose one of {list(CLOTHES)}")
     rng = np.random.RandomState(int(seed) + 1000)
-    skin = np.array(_SKIN_TONES[rng.randint(len(_SKIN_TONES))]) * rng.uniform(0.92, 1.05)
+    skin_tone = np.array(_SKIN_TONES[rng.randint(len(_SKIN_TONES))]) * rng.uniform(0.92, 1.05)
     shirt = np.clip(np.array(_SHIRT[rng.randint(len(_SHIRT))]) * rng.uniform(0.85, 1.1), 0, 1)
     trousers = np.array(_TROUSERS[rng.randint(len(_TROUSERS))]) * rng.uniform(0.85, 1.15)
     shoes = _SHOES[rng.randint(len(_SHOES))]
     hair = _HAIR[rng.randint(len(_HAIR))]
     stripes = bool(rng.rand() < 0.4)
     long_sleeves = bool(rng.rand() < 0.5)
+    skin = skin_tone if skin is None else skin_albedo(skin)
+    if clothes in PLAIN_CLOTHES:
+        shirt = trousers = np.array(PLAIN_CLOTHES[clothes])
+        shoes, stripes = _PLAIN_SHOES[clothes], False
+    elif clothes == "bare":
+        long_sleeves = False
     mats = {
         "skin": _plain_material("studio_skin", np.clip(skin, 0, 1), 0.55),
         "shirt": _fabric_material("studio_shirt", shirt, rng, stripes=stripes, scale=float(rng.uniform(40, 90))),
@@ -248,7 +291,27 @@ def make_materials(seed):
     look = {"skin": [round(float(x), 4) for x in skin], "shirt": [round(float(x), 4) for x in shirt],
             "trousers": [round(float(x), 4) for x in trousers], "shoes": list(shoes), "hair": list(hair),
             "stripes": stripes, "long_sleeves": long_sleeves}
+    if clothes is not None:
+        look["clothes"] = clothes
+    if clothes in PLAIN_CLOTHES:              # matte cotton: a weaker coherent specular than smooth plastic
+        for role in ("shirt", "trousers"):
+            mats[role].node_tree.nodes.get("Principled BSDF").inputs["Specular IOR Level"].default_value = \
+                PLAIN_SPECULAR
     return mats, look
+
+
+def wear(built, role, material, look_name):
+    """Dress the actor ``built`` (:func:`build_actor`'s dict) in a copy of ``material`` for
+    ``role`` ("shirt" or "trousers"), e.g. the floor's material for the trousers.  The copy
+    keeps the material's colours and texture (its texture coordinates are the actor's own).
+    Records ``look_name`` in ``built["look"]``."""
+    body = built["meshes"][0]
+    slot = {"shirt": 1, "trousers": 2}[role]
+    m = material.copy()
+    m.name = "studio_" + role
+    body.data.materials[slot] = m
+    built["look"][role] = look_name
+    return m
 
 
 def _link(obj, collection):
@@ -345,8 +408,9 @@ def _orient_to_bone(ob, head, tail, local_offset):
     ob.data.transform(M)
 
 
-def build_actor(params=None, collection=None):
-    """Build the rigged actor into ``collection`` (default: the scene's master collection).
+def build_actor(params=None, collection=None, clothes=None, skin=None):
+    """Build the rigged actor into ``collection`` (default: the scene's master collection);
+    ``clothes``, ``skin``: see :func:`make_materials` (None: seeded).
 
     Returns dict with ``rig`` (armature object), ``meshes`` (list of mesh objects, the skinned
     body first), ``look`` (clothing choices), ``stature`` (top of head, metres), ``rest`` (rest
@@ -358,7 +422,7 @@ def build_actor(params=None, collection=None):
     collection = collection or scene.collection
     H, g = float(p.height), float(p.girth)
     bones = rest_skeleton(p)
-    mats, look = make_materials(p.seed)
+    mats, look = make_materials(p.seed, clothes, skin)
     rig = _build_armature(bones, collection)
 
     # --- body: skeleton graph -> skin -> subsurf -> applied -------------------------------------
@@ -366,9 +430,9 @@ def build_actor(params=None, collection=None):
     mesh = bpy.data.meshes.new("studio_body")
     mesh.from_pydata(V.tolist(), E, [])
     body = _link(bpy.data.objects.new("studio_actor_body", mesh), collection)
-    skin = body.modifiers.new("skin", "SKIN")
-    skin.use_smooth_shade = True
-    skin.branch_smoothing = 0.6
+    skin_mod = body.modifiers.new("skin", "SKIN")
+    skin_mod.use_smooth_shade = True
+    skin_mod.branch_smoothing = 0.6
     sv = mesh.skin_vertices[0].data
     for i, r in enumerate(R):
         sv[i].radius = (float(r[0]), float(r[1]))
@@ -390,13 +454,19 @@ def build_actor(params=None, collection=None):
         np.isin(nb, ["hips", "spine"]) & (P[:, 2] < waist_z))
     idx[legs] = 2
     idx[np.isin(nb, ["neck", "head"])] = 0
+    bare = clothes == "bare"
     for side in ("L", "R"):
         if not look["long_sleeves"]:
             h, t = bones["upperarm." + side]
             s = ((P - h) @ (t - h)) / ((t - h) @ (t - h))
-            idx[(nb == "upperarm." + side) & (s > 0.5)] = 0
+            idx[(nb == "upperarm." + side) & (s > (0.06 if bare else 0.5))] = 0   # tank top: bare shoulders
             idx[nb == "forearm." + side] = 0
         idx[nb == "hand." + side] = 0
+        if bare:                                                       # shorts: bare from mid-thigh
+            h, t = bones["thigh." + side]
+            s = ((P - h) @ (t - h)) / ((t - h) @ (t - h))
+            idx[(nb == "thigh." + side) & (s > 0.45)] = 0
+            idx[np.isin(nb, ["shin." + side, "foot." + side])] = 0
     body.data.polygons.foreach_set("material_index", idx.tolist())
     body.data.polygons.foreach_set("use_smooth", [True] * len(P))
 
