@@ -2,7 +2,8 @@
 
 ``cli.py studio --motion arms --cameras 4 --resolution 800x600 --frames 48 --fps 30 --seed 0
 --height 1.75 --girth 1.0 [--arm-scale 1] [--leg-scale 1] [--rig calib.toml | --rig-from-scene]
-[--samples N] --out DIR``
+[--samples N] [--lighting studio|dim|hard] [--clothes black|dark_grey|white|floor|wall|bare]
+[--skin 1..6] [--distractors N] [--plate-distractors N] --out DIR``
 
 Writes DIR/calib.toml, DIR/videos/camNN.mp4, DIR/plates/camNN.mp4, DIR/gt/joints.trc,
 DIR/gt/angles.json, DIR/gt/init_joints.json and DIR/take.json (see ``studio/take.py``).
@@ -43,6 +44,18 @@ def add_arguments(parser):
     src.add_argument("--rig-from-scene", action="store_true",
                      help="use the rig cameras of the open .blend's scene (inside Blender)")
     parser.add_argument("--samples", type=int, default=None, help="Cycles samples (default: studio default)")
+    from ..studio.actor import CLOTHES
+    from ..studio.room import LIGHTINGS
+    parser.add_argument("--lighting", choices=LIGHTINGS, default="studio",
+                        help="studio (default), dim (one ceiling lamp) or hard (a low sharp sun, long shadows)")
+    parser.add_argument("--clothes", choices=CLOTHES, default=None,
+                        help="clothes against the background (default: seeded colours)")
+    parser.add_argument("--skin", type=float, default=None, metavar="1..6",
+                        help="skin type, 1 very light .. 6 very dark (default: seeded)")
+    parser.add_argument("--distractors", type=int, default=0, metavar="N",
+                        help="people walking in the background of the take, not in the plates")
+    parser.add_argument("--plate-distractors", type=int, default=0, metavar="N",
+                        help="people walking in the background of the take and the plates")
     parser.add_argument("--out", required=True, metavar="DIR", help="take folder to write")
 
 
@@ -64,7 +77,8 @@ def run(args):
         print(f"studio: {100 * f:5.1f} % {msg}", flush=True)
     s = make_take(args.out, motion=args.motion, n_cameras=args.cameras, resolution=_resolution(args.resolution),
                   frames=args.frames, fps=args.fps, seed=args.seed, actor=actor, rig=rig,
-                  samples=args.samples, progress=progress)
+                  samples=args.samples, progress=progress, lighting=args.lighting, clothes=args.clothes,
+                  skin=args.skin, distractors=args.distractors, plate_distractors=args.plate_distractors)
     print(f"studio: take written to {s['out_dir']}: {len(s['cameras'])} cameras, {s['frames']} frames, "
           f"{s['seconds']['render_per_frame']:.2f} s per rendered frame, {s['seconds']['total']:.1f} s in all")
     print(json.dumps(s["seconds"]))

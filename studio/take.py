@@ -11,7 +11,15 @@ Folder layout written by :func:`make_take` (the contract the rest of the project
                                "location": pose-bone local location per frame (m), "head_world": world
                                position of the root bone's head per frame (m)}, "parents": bone -> parent
     DIR/gt/init_joints.json    {"frame": 0, "units": "m", "joints": {name: [x, y, z]}} at frame 0
-    DIR/take.json              metadata (motion, frames, fps, resolution, cameras, seed, actor, render, timing)
+    DIR/take.json              metadata (motion, frames, fps, resolution, cameras, seed, actor, render, timing,
+                               "conditions": the scene switches below, "distractors": the figures' paths)
+
+Scene switches of :func:`make_take` (conditions of ordinary rooms; the defaults are the clean studio):
+``lighting`` (room.LIGHTINGS: "studio", "dim", "hard"), ``clothes`` (actor.CLOTHES: "black",
+"dark_grey", "white", "floor", "wall", "bare"), ``skin`` (1..6, actor.SKIN_TYPES),
+``distractors`` (people walking in the background of the take, not in the plates) and
+``plate_distractors`` (people walking in the background of both).  :func:`condition_keywords`
+turns a condition name such as "dim+black" into these keywords.
 
 Everything is built in a dedicated scene (the user's scenes are left alone) and removed afterwards.
 """
@@ -29,10 +37,10 @@ from ..core.errors import MocapInputError
 from ..core.fileio import atomic_write_text
 from ..core.joints import TRC_JOINTS
 from ..core.trc import write_trc
-from .actor import BONE_PARENTS, ActorParams, build_actor, joint_positions
+from .actor import BONE_PARENTS, CLOTHES, ActorParams, build_actor, joint_positions, wear
 from .motions import MOTIONS, keyframe_motion
 from .render import configure, render_video
-from .room import build_room
+from .room import LIGHTINGS, build_room
 
 PLATE_FRAMES = 5
 RIG_COLLECTION = "Mocap Rig"
@@ -136,9 +144,66 @@ def _remove_scene(scene):
             bpy.data.actions.remove(a)
 
 
+def condition_keywords(name):
+    """make_take keywords of a scene condition name: "studio" (none), a lighting ("dim",
+    "hard"), clothes ("black", "dark_grey", "white", "floor", "wall", "bare"), "skinN"
+    (N = 1..6), "distractorsN" / "plate-distractorsN" (N people; no N: 2), or several joined
+    by "+", e.g. "dim+black+skin6"."""
+    kw = {}
+    for part in str(name).strip().lower().split("+"):
+        part = part.strip().replace("-", "_")
+        if part == "studio":
+            continue
+        key, value = None, None
+        if part in LIGHTINGS:
+            key, value = "lighting", part
+        elif part in CLOTHES:
+            key, value = "clothes", part
+        elif part.startswith("skin") and part[4:]:
+            key, value = "skin", part[4:]
+            try:
+                value = float(value)
+                value = int(value) if value.is_integer() else value
+            except ValueError:
+                key = None
+        else:
+            for k in ("plate_distractors", "distractors"):
+                if part.startswith(k):
+                    rest = part[len(k):]
+                    if rest == "" or rest.isdigit():
+                        key, value = k, int(rest) if rest else 2
+                    break
+        if key is None:
+            raise MocapInputError(f"studio: unknown scene condition {part!r} in {name!r}: use studio, "
+                                  f"{', '.join(LIGHTINGS[1:])}, {', '.join(CLOTHES)}, skin1..skin6, "
+                                  f"distractorsN, plate-distractorsN, joined by '+'")
+        if key in kw:
+            raise MocapInputError(f"studio: scene condition {name!r} sets {key} twice")
+        kw[key] = value
+    return kw
+
+
+def condition_name(keywords):
+    """The canonical name of make_take scene keywords (:func:`condition_keywords`' inverse):
+    "" for the studio's defaults, else e.g. "dim+black+skin6+distractors2"."""
+    kw = dict(keywords)
+    parts = []
+    if kw.get("lighting", "studio") != "studio":
+        parts.append(kw["lighting"])
+    if kw.get("clothes"):
+        parts.append(kw["clothes"])
+    if kw.get("skin") is not None:
+        parts.append(f"skin{kw['skin']:g}")
+    for k, label in (("distractors", "distractors"), ("plate_distractors", "plate-distractors")):
+        if kw.get(k):
+            parts.append(f"{label}{int(kw[k])}")
+    return "+".join(parts)
+
+
 def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames=48, fps=30, seed=0,
               actor=None, rig=None, samples=None, grain=0.1, plate_frames=PLATE_FRAMES, progress=None,
-              keep_scene=False, ring=None):
+              keep_scene=False, ring=None, lighting="studio", clothes=None, skin=None, distractors=0,
+              plate_distractors=0):
     """Render a synthetic multi-camera take with exact ground truth into ``out_dir``.
 
     Parameters
@@ -157,6 +222,15 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
           renders are ideal pinhole images and calib.toml says so).
     samples : Cycles max samples (default render.DEFAULT_SAMPLES); grain: raw noise mixed back.
     progress : optional callable(fraction in [0, 1], message).
+    lighting : "studio" (a sun 40-65 degrees up with soft shadows, bright sky), "dim" (no sun,
+          one warm ceiling lamp, dark sky: images about 60-80 grey levels) or "hard" (a low,
+          sharp sun 20-35 degrees up through the open side, long shadows, a weak sky as fill).
+    clothes : None (seeded colours) or one of actor.CLOTHES: "black", "dark_grey", "white",
+          "floor" (trousers of the floor's material), "wall" (a top of the walls' material),
+          "bare" (tank top and shorts).  skin : None (seeded) or a skin type 1..6 (I..VI).
+    distractors : number of people (capsule figures) walking in the background of the take,
+          outside the capture area, never between a camera and the actor, absent from the
+          plates; plate_distractors : more of them, walking in the plates as well.
 
     Returns the summary dict also written as ``take.json``.
     """
@@ -173,6 +247,18 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
     W, H = int(resolution[0]), int(resolution[1])
     if W < 16 or H < 16:
         raise MocapInputError(f"studio: resolution {W}x{H} too small")
+    if lighting not in LIGHTINGS:
+        raise MocapInputError(f"studio: unknown lighting {lighting!r}; choose one of {list(LIGHTINGS)}")
+    if clothes is not None and clothes not in CLOTHES:
+        raise MocapInputError(f"studio: unknown clothes {clothes!r}; choose one of {list(CLOTHES)}")
+    if skin is not None:
+        from .actor import skin_albedo
+        skin_albedo(skin)
+    from .distractors import MAX_FIGURES
+    distractors, plate_distractors = int(distractors), int(plate_distractors)
+    if not (0 <= distractors and 0 <= plate_distractors and distractors + plate_distractors <= MAX_FIGURES):
+        raise MocapInputError(f"studio: distractors + plate_distractors must be 0..{MAX_FIGURES}, "
+                              f"got {distractors} + {plate_distractors}")
     p = ActorParams(**(actor.as_dict() if actor is not None else {}))
     if p.seed == 0:
         p.seed = int(seed)
@@ -188,7 +274,7 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
             progress(0.0, "building actor")
             actor_coll = bpy.data.collections.new("Studio Actor")
             scene.collection.children.link(actor_coll)
-            built = build_actor(p, actor_coll)
+            built = build_actor(p, actor_coll, clothes=clothes, skin=skin)
             rig_obj = built["rig"]
             keys = keyframe_motion(rig_obj, motion, frames, fps)
             if rig_obj.animation_data and rig_obj.animation_data.action:
@@ -229,7 +315,22 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
             # room, clutter kept out of the cameras' view of the actor
             flat = J[:, :, :2].reshape(-1, 2)
             cap_r = float(np.linalg.norm(flat - mid, axis=1).max()) + 0.35
-            room = build_room(seed, [c.center for c in cams], cap_r, (mid[0], mid[1], 0.0))
+            room = build_room(seed, [c.center for c in cams], cap_r, (mid[0], mid[1], 0.0), lighting=lighting)
+            if clothes in ("floor", "wall"):
+                obs = bpy.data.collections[room["collection"]].objects
+                surface = next(o for o in obs if o.name.startswith("studio_" + ("floor" if clothes == "floor" else
+                                                                                  "wall_back")))
+                if clothes == "floor":
+                    wear(built, "trousers", surface.data.materials[0], f"floor material ({room['floor']})")
+                else:
+                    wear(built, "shirt", surface.data.materials[0], "wall material")
+            figures = []
+            if distractors or plate_distractors:
+                from .distractors import build_distractors
+                dcoll = bpy.data.collections.new("Studio Distractors")
+                scene.collection.children.link(dcoll)
+                figures = build_distractors(dcoll, cams, frames, fps, cap_r, (mid[0], mid[1], 0.0), room["clutter"],
+                                            seed=seed, n_take=distractors, n_both=plate_distractors)
 
             settings = configure(scene, cams[0].size, fps, samples=samples, seed=seed, grain=grain)
             n = len(objs)
@@ -241,6 +342,9 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
                 timing[cams[i].name] = time.time() - t1
             for ob in built["meshes"] + [rig_obj]:
                 ob.hide_render = True
+            if figures:
+                from .distractors import prepare_plates
+                prepare_plates(figures, fps, plate_frames)
             t_plate = time.time()
             for i, ob in enumerate(objs):
                 progress(0.85 + 0.14 * i / n, f"rendering plate {cams[i].name}")
@@ -272,6 +376,10 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
         "seed": int(seed), "actor": dict(p.as_dict(), stature=built["stature"], look=built["look"],
                                         weight_fallback_vertices=built["weight_fallback_vertices"]),
         "keyframes": keys, "room": room, "render": settings,
+        "conditions": {"lighting": lighting, "clothes": clothes or "seeded",
+                       "skin": "seeded" if skin is None else float(skin),
+                       "distractors": distractors, "plate_distractors": plate_distractors},
+        "distractors": [f["record"] for f in figures],
         "blender_version": bpy.app.version_string,
         "seconds": {"total": round(time.time() - t0, 3), "render_per_camera": {k: round(v, 3) for k, v in timing.items()},
                     "render_per_frame": round(total_render / max(1, frames * len(cams)), 4),
