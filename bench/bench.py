@@ -2,6 +2,7 @@
 
     python bench/bench.py [--motions arms,walk,kick] [--cameras 4,6 | --camera-sets '1,3,5;1,2'] [--resolution 800x600]
                           [--frames 40] [--cache cache/takes] [--json out/bench.json]
+                          [--scene-conditions dim,hard,black,floor,bare,distractors2,...]
 
 For each motion a 6-camera take is rendered once (cached, cameras every 60 degrees on a
 ring), and a 4-camera take of another actor (other height and build) on a generated rig; the 4-camera rows use cameras 1, 2, 3, 5 of the same renders: any 4 of the 6 hold
@@ -34,13 +35,22 @@ from markerless_mocap.core.video import FrameSource, open_footage  # noqa: E402
 SUBSET4 = (0, 1, 2, 4)
 
 
-def ensure_take(cache, motion, resolution, frames, n_cameras=6):
+def ensure_take(cache, motion, resolution, frames, n_cameras=6, condition=None):
+    """The main take of ``motion`` (rendered once into ``cache``); ``condition``: a studio scene
+    condition (``studio.take.condition_keywords``, e.g. "dim" or "hard+black"), the same take
+    in other conditions, in a folder of its own."""
     d = os.path.join(cache, f"{motion}_{n_cameras}cam_{resolution[0]}x{resolution[1]}_{frames}f")
+    kw = {}
+    if condition:
+        from markerless_mocap.studio.take import condition_keywords, condition_name
+        kw = condition_keywords(condition)
+        if kw:
+            d += "_" + condition_name(kw)
     if os.path.isfile(os.path.join(d, "take.json")):
         return d
     from markerless_mocap.studio.take import make_take
     print(f"rendering {d} ...", flush=True)
-    make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=0)
+    make_take(d, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames, seed=0, **kw)
     return d
 
 
@@ -138,12 +148,27 @@ def main(argv=None):
     ap.add_argument("--high-rig", action="store_true",
                     help="also takes of the generic actor seen by 4 cameras 2.8-3.4 m up and 3.6 m away "
                          "(looking down 20-30 degrees; with --auto: started automatically)")
+    ap.add_argument("--scene-conditions", default=None, metavar="LIST",
+                    help="also the main takes rendered in these studio conditions, ','-separated (each "
+                         "rendered once into its own cache folder, tracked with the --cameras sets): dim, "
+                         "hard (lighting); black, dark_grey, white, floor, wall, bare (clothes); skin1..skin6; "
+                         "distractorsN, plate-distractorsN (people walking in the background: the take only, "
+                         "or the plates too); several joined by '+', e.g. 'dim,hard,black,dim+black,distractors2'")
     ap.add_argument("--auto", action="store_true",
                     help="--init auto on takes whose actor differs from the generic model")
     ap.add_argument("--calibrate-frame", type=int, default=None, metavar="F",
                     help="with --auto: also start each take automatically with the actor's body model, "
                          "calibrated once from joints marked on frame F (the truth + 1 cm seeded noise)")
     a = ap.parse_args(argv)
+    conditions = [c.strip() for c in (a.scene_conditions or "").split(",") if c.strip()]
+    if conditions:
+        from markerless_mocap.core.errors import MocapInputError
+        from markerless_mocap.studio.take import condition_keywords
+        for c in conditions:
+            try:
+                condition_keywords(c)               # a misspelt condition fails before any render
+            except MocapInputError as e:
+                ap.error(f"--scene-conditions: {e}")
     if a.ablation:
         return ablation(a)
     if a.auto:
@@ -152,11 +177,7 @@ def main(argv=None):
     rows = []
     for motion in a.motions.split(","):
         take = ensure_take(a.cache, motion, res, a.frames)
-        if a.camera_sets:
-            sets = [tuple(int(v) - 1 for v in t.split(",")) for t in a.camera_sets.split(";")]
-        else:
-            sets = [SUBSET4 if nc == 4 else tuple(range(nc)) for nc in (int(v) for v in a.cameras.split(","))]
-        for idx in sets:
+        for idx in _camera_sets(a):
             nc = len(idx)
             s = run_one(take, idx)
             s["motion"] = motion if not a.camera_sets else f"{motion} (cameras {', '.join(str(i + 1) for i in idx)})"
@@ -177,6 +198,18 @@ def main(argv=None):
             rows.append(s)
             print(f"{s['motion']} 4 cams: MPJPE {s['mpjpe_mm']:6.1f} mm, tracked "
                   f"{100 * s['tracked_fraction']:5.1f}%, {s['seconds_per_frame']:.2f} s/frame", flush=True)
+    if conditions:
+        for motion in a.motions.split(","):
+            for cond in conditions:
+                take = ensure_take(a.cache, motion, res, a.frames, condition=cond)
+                for idx in _camera_sets(a):
+                    s = run_one(take, idx)
+                    s["motion"] = f"{motion} ({cond}" + (
+                        f", cameras {', '.join(str(i + 1) for i in idx)})" if a.camera_sets else ")")
+                    rows.append(s)
+                    print(f"{s['motion']} {len(idx)} cams: MPJPE {s['mpjpe_mm']:6.1f} mm, wrists/ankles "
+                          f"{s['wrist_ankle_mm']:6.1f} mm, tracked {100 * s['tracked_fraction']:5.1f}%, "
+                          f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
     if a.lenses:
         import dataclasses
         from markerless_mocap.studio.lens import fisheye_twin, rephotograph_take
@@ -216,6 +249,14 @@ def main(argv=None):
     from markerless_mocap.core.fileio import atomic_write_text
     atomic_write_text(a.json, json.dumps(rows, indent=1))
     return 0
+
+
+def _camera_sets(a):
+    """The camera index sets of the 6-camera ring that the main rows track (--camera-sets, or
+    --cameras: 4 is cameras 1, 2, 3, 5)."""
+    if a.camera_sets:
+        return [tuple(int(v) - 1 for v in t.split(",")) for t in a.camera_sets.split(";")]
+    return [SUBSET4 if nc == 4 else tuple(range(nc)) for nc in (int(v) for v in a.cameras.split(","))]
 
 
 ABLATION = (
