@@ -88,6 +88,7 @@ class Evaluation:
     J: np.ndarray = None
     n_visible: int = 0
     model_dist: list = field(default_factory=list)   #: per camera: D at visible samples (px)
+    model_cone: list = field(default_factory=list)   #: per camera: cone index of each ``model_dist`` entry
     projected: list = field(default_factory=list)    #: per camera: (uv (C,2,N,2), visible (C,2,N))
 
 
@@ -253,6 +254,7 @@ class ChamferCost:
             rd, dr = robust(d, cfg.robust_px)
             rs.append(wm * rd)
             ev.model_dist.append(d[inside])
+            ev.model_cone.append(idx[inside] // (2 * N))
             ev.n_visible += int(inside.sum())
             dP = None
             if jac:

@@ -7,6 +7,8 @@
 * :class:`Tracker` fits each frame to the images: from the prediction, LM over all
   DOF; the first frame is fitted hierarchically (root only, then trunk and limb roots,
   then everything, thesis fig 5.29-5.30).
+* Confidence: every FrameResult carries a per-joint confidence in [0, 1] from the same
+  evaluation as the loss-of-track figures (``core.confidence``).
 * Loss of track: a frame is *lost* when the median model-to-image distance of the
   visible contour samples exceeds ``lost_residual_px`` or the fraction of visible
   samples within ``near_px`` of an image contour falls below ``lost_fraction``.
@@ -17,6 +19,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import skeleton as sk
+from .confidence import frame_confidence
 from .cost import ChamferCost, CostConfig, levenberg_marquardt, soft_bounds
 from .joints import REQUIRED_INIT_JOINTS
 
@@ -257,6 +260,10 @@ class FrameResult:
     flipped: tuple = ()           #: mirror hypotheses (TrackerConfig.limb_flips) kept this frame
     straightened: tuple = ()      #: folded-arm hypotheses (TrackerConfig.relax_dofs) kept this frame
     reinitialised: bool = False   #: re-initialised from the visual hull after a run of lost frames
+    #: (15,) per ``core.joints.TRC_JOINTS`` joint, in [0, 1]: how well the images support
+    #: the segments meeting there (``core.confidence.frame_confidence``); None if not evaluated
+    joint_confidence: np.ndarray = None
+    cone_confidence: np.ndarray = None   #: (C,) per cone of the body, the same support
 
 
 class Tracker:
@@ -502,7 +509,9 @@ class Tracker:
         return res
 
     def _result(self, obs, pose, its):
-        med, frac, cov, _ = self.evaluate(obs, pose)
+        med, frac, cov, ev = self.evaluate(obs, pose)
+        # from the same evaluation: about 0.1 ms per call (4 cameras, 17 cones)
+        joint_conf, cone_conf = frame_confidence(ev, self.body, self.cfg.near_px * self.cfg.px)
         depth = 0.0
         if self.collisions is not None:
             depth, _ = self.collisions.max_penetration(sk.forward_kinematics(self.skel, pose), self.body,
@@ -510,4 +519,5 @@ class Tracker:
         lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px * self.cfg.px
                 or frac < self.cfg.lost_fraction
                 or cov < self.cfg.lost_coverage)
-        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, penetration_m=float(depth))
+        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, penetration_m=float(depth),
+                           joint_confidence=joint_conf, cone_confidence=cone_conf)

@@ -1,0 +1,123 @@
+"""Per-joint confidence of a tracked frame: how well the images support the cones that
+place each joint of ``core.joints.TRC_JOINTS``.
+
+Computed from the evaluation the tracker already makes of every frame's final pose
+(``Tracker.evaluate`` / ``ChamferCost(..., keep_projection=True)``), nothing is
+re-projected:
+
+* **support of a group of cones** (one cone, or the cones of a segment): over every
+  camera, the fraction of the group's visible, in-image rim samples that lie within the
+  near tolerance of an image contour (``TrackerConfig.near_px * px``, the tolerance of the
+  lost test), times ``min(cameras, 2) / 2``, where ``cameras`` counts the cameras that see
+  at least :data:`MIN_SAMPLES` of the group's rim samples.  A group seen in one camera
+  only gets at most 0.5 (one view does not place it in depth), one seen in none 0.
+* **segment support**: the group of the cones attached to the segment (``body.seg``;
+  the twist frames of the gimbal split count with their limb: the upper-arm cone hangs
+  on ``l_upper_arm_twist``).
+* **joint confidence**: the *geometric mean* of the supports of the two sides that meet
+  at the joint (:data:`JOINT_SIDES`: a knee joins thigh and shin, a wrist forearm and
+  hand, a shoulder the trunk (thorax + clavicle) and the upper arm).  A side the images
+  do not support at all takes the joint to 0 (like a minimum), a side merely weaker
+  pulls it down by the square root (the hands and feet, which rigid cones model poorly,
+  do not dominate the wrists and ankles the way a minimum would).
+
+All values are in [0, 1].
+"""
+from functools import lru_cache
+
+import numpy as np
+
+from . import skeleton as sk
+from .joints import TRC_JOINTS
+
+#: a camera "sees" a group of cones when at least this many of its rim samples are
+#: visible in the image there (a cone has 2 * n_samples = 16 by default)
+MIN_SAMPLES = 4
+#: cameras needed for full support (a single view does not place a cone in depth)
+MIN_CAMERAS = 2
+
+#: joint -> the two sides meeting there, each a tuple of segment names (twist frames of
+#: the named limb segments are added, :func:`side_segments`)
+JOINT_SIDES = {
+    "sacroiliac": (("pelvis",), ("abdomen",)),
+    "l_hip": (("pelvis",), ("l_thigh",)),
+    "r_hip": (("pelvis",), ("r_thigh",)),
+    "l_knee": (("l_thigh",), ("l_shin",)),
+    "r_knee": (("r_thigh",), ("r_shin",)),
+    "l_ankle": (("l_shin",), ("l_foot",)),
+    "r_ankle": (("r_shin",), ("r_foot",)),
+    "vc7": (("thorax",), ("neck",)),
+    "skullbase": (("neck",), ("head",)),
+    "l_shoulder": (("thorax", "l_clavicle"), ("l_upper_arm",)),
+    "r_shoulder": (("thorax", "r_clavicle"), ("r_upper_arm",)),
+    "l_elbow": (("l_upper_arm",), ("l_forearm",)),
+    "r_elbow": (("r_upper_arm",), ("r_forearm",)),
+    "l_wrist": (("l_forearm",), ("l_hand",)),
+    "r_wrist": (("r_forearm",), ("r_hand",)),
+}
+assert tuple(JOINT_SIDES) == TRC_JOINTS
+
+
+def side_segments(names):
+    """Segment indices of ``names`` plus their twist frames (segments without a joint whose
+    parent is named)."""
+    idx = {sk.SEG[n] for n in names}
+    for i, (_, parent, _, joint) in enumerate(sk.SEGMENTS):
+        if joint is None and parent in names:
+            idx.add(i)
+    return sorted(idx)
+
+
+def sample_counts(ev, n_cones, tol_px):
+    """Per camera and cone: (visible (K, C), near (K, C)) counts of rim samples -- visible
+    and inside the image, and of those, within ``tol_px`` of an image contour.
+
+    ``ev``: a ``core.cost.Evaluation`` (its ``model_dist`` and ``model_cone``, K cameras)."""
+    K = len(ev.model_dist)
+    vis = np.zeros((K, n_cones), int)
+    near = np.zeros((K, n_cones), int)
+    for k, (d, c) in enumerate(zip(ev.model_dist, ev.model_cone)):
+        c = np.asarray(c, int)
+        vis[k] = np.bincount(c, minlength=n_cones)[:n_cones]
+        near[k] = np.bincount(c[np.asarray(d) < tol_px], minlength=n_cones)[:n_cones]
+    return vis, near
+
+
+def group_support(vis, near, groups, min_samples=MIN_SAMPLES, min_cameras=MIN_CAMERAS):
+    """Support (G,) in [0, 1] of G groups of cones: ``groups`` (C, G) 0/1, ``vis`` / ``near``
+    (K, C) from :func:`sample_counts`.  Near fraction over all cameras times
+    ``min(cameras seeing the group, min_cameras) / min_cameras``."""
+    V = vis @ groups                     # (K, G) samples per camera and group
+    N = near @ groups
+    tot = V.sum(0)
+    frac = np.where(tot > 0, N.sum(0) / np.maximum(tot, 1), 0.0)
+    cams = (V >= min_samples).sum(0)
+    return frac * np.minimum(cams, min_cameras) / min_cameras
+
+
+def side_groups(body):
+    """(C, 2 J) 0/1: the cones of each joint's two sides (J = 15), side a then side b."""
+    return _side_groups(tuple(int(s) for s in body.seg))
+
+
+@lru_cache(maxsize=8)
+def _side_groups(seg):
+    seg = np.asarray(seg)
+    cols = [np.isin(seg, side_segments(names)).astype(float) for j in TRC_JOINTS for names in JOINT_SIDES[j]]
+    out = np.stack(cols, 1)
+    out.flags.writeable = False
+    return out
+
+
+def frame_confidence(ev, body, tol_px):
+    """Confidence of one frame from its evaluation ``ev`` (``Evaluation`` of the final pose,
+    with ``model_cone``) of the cones ``body`` (C cones), near tolerance ``tol_px`` (px).
+
+    Returns ``(joints (15,), cones (C,))``: per ``TRC_JOINTS`` joint the geometric mean of
+    its two sides' supports, per cone its own support (module docstring).  A side without
+    any cone (a body that lacks them) counts as unsupported."""
+    C = len(body)
+    vis, near = sample_counts(ev, C, tol_px)
+    cones = group_support(vis, near, np.eye(C))
+    sides = group_support(vis, near, side_groups(body)).reshape(len(TRC_JOINTS), 2)
+    return np.sqrt(sides[:, 0] * sides[:, 1]), cones
