@@ -121,3 +121,36 @@ def frame_confidence(ev, body, tol_px):
     cones = group_support(vis, near, np.eye(C))
     sides = group_support(vis, near, side_groups(body)).reshape(len(TRC_JOINTS), 2)
     return np.sqrt(sides[:, 0] * sides[:, 1]), cones
+
+
+# ----------------------------------------------------------------------------- the take's file
+
+#: the confidence written beside the take's TRC (same rows: TRC ``Frame#`` and ``Time``)
+CSV_FILE = "take_confidence.csv"
+
+
+def write_confidence_csv(path, names, conf, fps, first_frame=1, digits=3):
+    """Per-frame joint confidence as CSV: ``frame,time,<name>,...``, one row per frame.
+
+    ``conf`` (F, J) in [0, 1], NaN = not evaluated (empty cell).  ``frame`` and ``time`` are
+    the TRC's ``Frame#`` and ``Time`` of the same row (``core.trc.write_trc`` with the same
+    ``fps`` and ``first_frame``), so the two files join row for row; the TRC itself is
+    left as it is (its readers expect X/Y/Z triplets only)."""
+    from .fileio import atomic_write_text
+    C = np.asarray(conf, float).reshape(-1, len(names))
+    lines = [",".join(["frame", "time", *names])]
+    for f, row in enumerate(C):
+        cells = [str(first_frame + f), f"{f / fps:.5f}"]
+        cells += [f"{v:.{digits}f}" if np.isfinite(v) else "" for v in row]
+        lines.append(",".join(cells))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def read_confidence_csv(path):
+    """Read :func:`write_confidence_csv`'s file: dict ``names`` (list), ``frames`` (F,) int,
+    ``times`` (F,), ``confidence`` (F, J) float (NaN = empty cell)."""
+    with open(path, encoding="utf-8") as f:
+        rows = [ln.split(",") for ln in f.read().splitlines() if ln.strip()]
+    head, body = rows[0], rows[1:]
+    A = np.array([[float(c) if c.strip() else np.nan for c in r] for r in body], float).reshape(len(body), len(head))
+    return {"names": head[2:], "frames": A[:, 0].astype(int), "times": A[:, 1], "confidence": A[:, 2:]}

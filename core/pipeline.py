@@ -17,6 +17,7 @@ import numpy as np
 from . import body as bd
 from . import skeleton as sk
 from .bvh import hanim_from_world, write_bvh
+from .confidence import CSV_FILE as CONFIDENCE_CSV, write_confidence_csv
 from .cost import CameraObs
 from .errors import MocapInputError
 from .features import BackgroundModel, compute_features
@@ -138,6 +139,9 @@ class TakeResult:
     flipped: dict = field(default_factory=dict)        #: mirror hypothesis DOF -> frames where it was kept
     straightened: dict = field(default_factory=dict)   #: folded-arm hypothesis DOF -> frames where it was kept
     reinitialised: list = field(default_factory=list)  #: video frame indices re-initialised after a run of losses
+    #: per frame, (15,) confidence of the TRC_JOINTS (core.confidence; NaN where not evaluated)
+    joint_confidence: list = field(default_factory=list)
+    cone_confidence: list = field(default_factory=list)  #: per frame, (C,) confidence of the body's cones
     warnings: list = field(default_factory=list)       #: what the user should know about this take (text)
     config: object = None                              #: the TrackerConfig used
     skel: object = None
@@ -155,6 +159,9 @@ class TakeResult:
         self.penetration_m.append(res.penetration_m)
         self.coverage.append(res.coverage)
         self.coupled.append(tuple(res.coupled))
+        jc, cc = getattr(res, "joint_confidence", None), getattr(res, "cone_confidence", None)
+        self.joint_confidence.append(np.full(len(TRC_JOINTS), np.nan) if jc is None else np.asarray(jc, float))
+        self.cone_confidence.append(None if cc is None else np.asarray(cc, float))
         if res.recovered:
             self.recovered.append(int(frame))
         if res.reinitialised:
@@ -486,12 +493,38 @@ def bvh_arrays(skel, poses):
 BODY_MODEL_FILE = "body_model.json"
 
 
+def _rounded(v, digits=3):
+    """A float for JSON: rounded, None for NaN (JSON has no NaN)."""
+    return round(float(v), digits) if np.isfinite(v) else None
+
+
+def confidence_report(state, digits=3):
+    """report.json's confidence entries of a take: ``joint_confidence`` (per frame, joint
+    name -> value), ``joint_confidence_mean`` (per joint over the take), ``cone_confidence``
+    (per frame, cone name -> value; None for a frame without one).  Values rounded."""
+    names = state.body.names if state.body is not None else ()
+    C = np.array(state.joint_confidence, float).reshape(-1, len(TRC_JOINTS))
+    with np.errstate(invalid="ignore"):
+        mean = np.nanmean(C, axis=0) if len(C) and np.isfinite(C).any() else np.full(len(TRC_JOINTS), np.nan)
+    return {
+        "joint_confidence": [{n: _rounded(v, digits) for n, v in zip(TRC_JOINTS, row)} for row in C],
+        "joint_confidence_mean": {n: _rounded(v, digits) for n, v in zip(TRC_JOINTS, mean)},
+        "cone_confidence": [None if c is None or len(c) != len(names) else
+                            {n: _rounded(v, digits) for n, v in zip(names, c)} for c in state.cone_confidence],
+    }
+
+
 def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=None, frame_offset=0):
-    """Write take.trc, take.bvh, report.json and the actor's body model (``BODY_MODEL_FILE``,
-    :func:`core.sizing.save_body_model`) into ``out_dir`` (each atomically)."""
+    """Write take.trc, take.bvh, report.json, the joint confidence beside the TRC
+    (``take_confidence.csv``, :func:`core.confidence.write_confidence_csv`) and the actor's
+    body model (``BODY_MODEL_FILE``, :func:`core.sizing.save_body_model`) into ``out_dir``
+    (each atomically)."""
     os.makedirs(out_dir, exist_ok=True)
     J = np.array(state.joints)
     write_trc(os.path.join(out_dir, "take.trc"), TRC_JOINTS, J, fps=fps, first_frame=1)
+    write_confidence_csv(os.path.join(out_dir, CONFIDENCE_CSV), TRC_JOINTS,
+                         np.array(state.joint_confidence, float).reshape(-1, len(TRC_JOINTS)), fps=fps,
+                         first_frame=1)
     skel_b, root, local = bvh_arrays(state.skel, state.poses)
     write_bvh(os.path.join(out_dir, "take.bvh"), skel_b, root, local, fps=fps, scale=100.0)
     secs = np.array(state.seconds)
@@ -517,6 +550,7 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "pose_vectors": [[float(v) for v in p.as_vector()] for p in state.poses],
         "cpu_count": os.cpu_count(),
         "warnings": list(state.warnings),
+        **confidence_report(state),
     }
     if extra_report:
         report.update(extra_report)

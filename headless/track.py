@@ -1,4 +1,5 @@
-"""Track a take headless and write take.blend, take.bvh, take.trc and report.json.
+"""Track a take headless and write take.blend, take.bvh, take.trc (with the per-joint
+confidence beside it, take_confidence.csv) and report.json.
 
 ``cli.py track --calib FILE --video PATH [--video PATH ...] [--plate PATH ...]
 [--fps F] [--frames A:B] [--init-joints FILE | --init auto] [--body-model FILE] [--model 17|24] --out DIR``
@@ -32,6 +33,7 @@ import tempfile
 import time
 
 from ..core.calib_io import load_calibration
+from ..core.confidence import CSV_FILE as CONFIDENCE_CSV
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames,
                              use_model_prior, working_cameras, write_take_outputs)
@@ -274,7 +276,7 @@ def run(args):
         from ..core.autoinit import describe_start
         text, _ = describe_start(init_report["auto_init"])
         print(f"automatic start on frame {frames[0]}: {text}")
-    names = ("take.bvh", "take.trc", "report.json", "body_model.json")
+    names = ("take.bvh", "take.trc", CONFIDENCE_CSV, "report.json", "body_model.json")
     if not args.no_blend:
         names = ("take.blend",) + names
     print(f"wrote {', '.join(os.path.join(out, n) for n in names)}", file=sys.stdout)

@@ -110,3 +110,38 @@ def test_every_joint_side_has_cones(model):
     if model == 24:
         assert names(2 * J["r_wrist"] + 1) == {"r_hand", "r_fingers"}
         assert names(2 * J["l_shoulder"]) == {"thorax", "l_shoulder"}
+
+
+def test_take_outputs_carry_the_confidence_beside_the_trc(scene, tmp_path):
+    """write_take_outputs: report.json per frame and joint name (rounded; null where a frame
+    has none), take_confidence.csv row for row with the TRC (which stays as it was)."""
+    import json
+
+    from markerless_mocap.core.pipeline import TakeResult, write_take_outputs
+    from markerless_mocap.core.trc import read_trc
+    from markerless_mocap.core.tracker import FrameResult
+    skel, body, pose, full, erased = scene
+    t = _tracker(skel, body)
+    state = TakeResult(skel=skel, body=body, config=t.cfg)
+    results = [t._result(full, pose, 0), t._result(erased, pose, 0),
+               FrameResult(pose, 1.0, 1.0, False, 0)]          # made elsewhere: no confidence
+    P = sk.joint_positions(skel, sk.forward_kinematics(skel, pose), TRC_JOINTS)
+    for f, r in zip((10, 11, 12), results):
+        state.record(f, r, P)
+    rep = write_take_outputs(state, str(tmp_path), 25.0, [o.cam for o in full], (640, 480))
+    on_disk = json.loads((tmp_path / "report.json").read_text())
+    assert on_disk["joint_confidence"] == rep["joint_confidence"] and len(rep["joint_confidence"]) == 3
+    assert list(rep["joint_confidence"][1]) == list(TRC_JOINTS)
+    assert rep["joint_confidence"][1]["l_elbow"] == round(float(results[1].joint_confidence[J["l_elbow"]]), 3)
+    assert rep["joint_confidence"][2] == dict.fromkeys(TRC_JOINTS)           # null: not evaluated
+    assert rep["cone_confidence"][1]["l_forearm"] < 0.3 and rep["cone_confidence"][2] is None
+    m = rep["joint_confidence_mean"]["l_elbow"]
+    assert m == pytest.approx(np.mean([r.joint_confidence[J["l_elbow"]] for r in results[:2]]), abs=1e-3)
+    csv = cf.read_confidence_csv(str(tmp_path / cf.CSV_FILE))
+    trc = read_trc(str(tmp_path / "take.trc"))
+    assert csv["names"] == list(TRC_JOINTS) == trc["names"]
+    assert csv["frames"].tolist() == trc["frames"].tolist() == [1, 2, 3]
+    assert np.allclose(csv["times"], trc["times"])
+    assert np.allclose(csv["confidence"][:2], [r.joint_confidence for r in results[:2]], atol=5e-4)
+    assert np.isnan(csv["confidence"][2]).all()
+    assert trc["positions"].shape == (3, len(TRC_JOINTS), 3) and np.allclose(trc["positions"][0], P, atol=1e-6)

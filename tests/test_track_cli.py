@@ -62,6 +62,16 @@ def test_track_writes_every_output(tracked):
     trc = read_trc(str(tracked / "take.trc"))
     assert trc["names"] == list(TRC_JOINTS)
     assert list(trc["frames"]) == [1, 2, 3]
+    # the per-joint confidence: in report.json per frame and joint, beside the TRC row for row
+    from markerless_mocap.core.confidence import read_confidence_csv
+    conf = read_confidence_csv(str(tracked / "take_confidence.csv"))
+    assert conf["names"] == list(TRC_JOINTS) and conf["frames"].tolist() == [1, 2, 3]
+    assert np.allclose(conf["times"], trc["times"])
+    C = conf["confidence"]
+    assert C.shape == (3, len(TRC_JOINTS)) and np.all((C >= 0) & (C <= 1)), C
+    assert C.std() > 0.01                        # not one value for everything
+    assert [[row[n] for n in TRC_JOINTS] for row in rep["joint_confidence"]] == pytest.approx(C, abs=1e-9)
+    assert set(rep["cone_confidence"][0]) == set(rep["body"]["names"])
     # no temporary folder or part file left behind
     assert not [p for p in os.listdir(tracked.parent) if p.startswith(".")]
 
