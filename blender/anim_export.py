@@ -129,6 +129,47 @@ def key_body(obj, skel, poses, scene_frames, action_name=None):
     return act
 
 
+#: custom property keyed on every pose bone a TRC joint drives: the joint's confidence
+#: (``core.confidence``), one key per tracked frame, an F-curve in the Graph Editor
+CONFIDENCE_PROP = "mocap_confidence"
+
+
+def joint_bone(name):
+    """The bone a ``TRC_JOINTS`` joint drives: the one rotating at it, named after it
+    (``blender.armature``: ``l_elbow`` is the forearm bone), ``HumanoidRoot`` for the
+    sacroiliac."""
+    return barm.BONE_NAMES[sk.JOINT_SEGMENT[name]]
+
+
+def confidence_path(name):
+    """F-curve data path of joint ``name``'s confidence (:data:`CONFIDENCE_PROP`)."""
+    return f'pose.bones["{joint_bone(name)}"]["{CONFIDENCE_PROP}"]'
+
+
+def key_confidence(obj, action, scene_frames, conf, names=TRC_JOINTS):
+    """Key the per-joint confidence ``conf`` (F, J), of joints ``names``, on scene frames
+    ``scene_frames`` (F,) as the custom property :data:`CONFIDENCE_PROP` of each joint's
+    bone (:func:`joint_bone`), in ``action`` (assigned to ``obj``); bulk writes like
+    :func:`key_body`, the curves in the bone's group.  Frames without a value (NaN) get
+    no key.  Returns the F-curves written."""
+    sf = np.asarray(scene_frames, float)
+    C = np.asarray(conf, float).reshape(len(sf), len(names))
+    bag = ensure_fcurves(action, obj)
+    out = []
+    for j, n in enumerate(names):
+        ok = np.isfinite(C[:, j])
+        if not ok.any():
+            continue
+        bone = joint_bone(n)
+        pb = obj.pose.bones[bone]
+        pb[CONFIDENCE_PROP] = float(C[ok, j][0])
+        pb.id_properties_ui(CONFIDENCE_PROP).update(
+            min=0.0, max=1.0, soft_min=0.0, soft_max=1.0,
+            description=f"how well the images supported the segments meeting at {n} (0-1)")
+        out.append(write_curve(bag, confidence_path(n), 0, sf[ok], C[ok, j], bone))
+    return out
+
+
 def fcurve_table(action, obj=None):
     """``{(data_path, index): FCurve}``."""
     return {(fc.data_path, fc.array_index): fc for fc in action_fcurves(action, obj)}

@@ -204,19 +204,24 @@ def _euler_yzx(M, prev=None):
     return best
 
 
-def key_poses(obj, skel, frames, poses, residuals=None, action_name=None, scene_frames=None):
+def key_poses(obj, skel, frames, poses, residuals=None, action_name=None, scene_frames=None,
+              confidence=None):
     """Key the armature on scene frames ``scene_frames`` (default: ``frames``) in a new action
     (the previous action is kept, never overwritten).
 
     ``residuals`` (F,) are keyed on the custom property ``mocap_residual`` of the object so
-    they can be plotted in the Graph Editor.  Bulk F-curve writes (``blender.anim_export``,
-    legacy and layered actions).  Returns the action.
+    they can be plotted in the Graph Editor; ``confidence`` (F, 15), the per-joint confidence
+    of ``core.joints.TRC_JOINTS``, on the custom property ``mocap_confidence`` of the bone
+    each joint drives (``blender.anim_export.key_confidence``).  Bulk F-curve writes
+    (``blender.anim_export``, legacy and layered actions).  Returns the action.
     """
-    from .anim_export import key_body, ensure_fcurves, write_curve
+    from .anim_export import key_body, key_confidence, ensure_fcurves, write_curve
     sf = np.asarray(scene_frames if scene_frames is not None else frames, dtype=float)
     act = key_body(obj, skel, poses, sf, action_name=action_name)
     if residuals is not None:
         obj["mocap_residual"] = float(residuals[0])
         write_curve(ensure_fcurves(act, obj), '["mocap_residual"]', 0, sf,
                     np.asarray(residuals, float), "Mocap")
+    if confidence is not None and len(confidence):
+        key_confidence(obj, act, sf, confidence)
     return act

@@ -21,7 +21,7 @@ def populate_scene(scene, cams, videos, state, fps, replace=False):
     obj = armature.build_armature(scene, state.skel, state.body, replace=replace)
     scene_frames = [scene.frame_start + i for i in range(len(state.frames))]
     armature.key_poses(obj, state.skel, state.frames, state.poses, residuals=state.residual_px,
-                       scene_frames=scene_frames)
+                       scene_frames=scene_frames, confidence=getattr(state, "joint_confidence", None))
     scene.frame_end = scene.frame_start + len(state.frames) - 1
     scene.render.fps = int(round(fps))
     scene["mocap_lost_frames"] = [int(f) for f in state.lost]

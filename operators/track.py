@@ -8,7 +8,8 @@ operator drains the queue on a timer (progress bar, ``scene.mocap.tracked_frames
 ``last_residual`` for the panel), ESC / right click or ``mocap.track_cancel`` stop the
 worker between frames, and on finish or cancel :func:`finish_job` keys every frame tracked
 so far (bulk F-curve writes, ``blender.anim_export.key_body``) in a NEW action (the artist's action is kept), with the
-per-frame residual as the animated custom property ``mocap_residual``.  Under
+per-frame residual as the animated custom property ``mocap_residual`` and each joint's
+confidence (``core.confidence``) as ``mocap_confidence`` on the bone it drives.  Under
 ``bpy.app.background`` (no timers / modal handlers) ``execute`` runs the same job blocking.
 
 Frames.  Scene frame ``f`` reads footage image ``f - scene.frame_start + offset`` of each
@@ -39,6 +40,7 @@ from ..blender import cameras as rig_cameras
 from ..blender import footage as bfootage
 from ..core import skeleton as sk
 from ..core.errors import FootageError, MocapInputError
+from ..core.joints import TRC_JOINTS
 from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, learnt_from_take, observe,
                              scaled_sources, take_config, track_loop, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
@@ -231,6 +233,7 @@ class TrackJob:
     frames: list = field(default_factory=list)
     poses: list = field(default_factory=list)
     residuals: list = field(default_factory=list)
+    confidence: list = field(default_factory=list)  #: per frame, (15,) TRC_JOINTS confidence (NaN: none)
     lost: list = field(default_factory=list)
     warnings: list = field(default_factory=list)   #: core.pipeline.start_warning's text, if any
     error: object = None
@@ -247,7 +250,8 @@ class TrackJob:
         return self.cancel_event.is_set()
 
     def run(self):
-        """Worker body: track and queue ``("frame", f, pose, residual, lost)`` items, then
+        """Worker body: track and queue ``("frame", f, pose, residual, lost, joint confidence
+        (15,) or None)`` items, then
         ``("error", exception, traceback text)`` if something failed, then ``("done",)``."""
         self.started = time.perf_counter()
         try:
@@ -259,7 +263,8 @@ class TrackJob:
                 if len(state.frames) == 1:
                     for w in state.warnings:
                         self.queue.put(("warning", w))
-                self.queue.put(("frame", f, res.pose, float(res.residual_px), bool(res.lost)))
+                self.queue.put(("frame", f, res.pose, float(res.residual_px), bool(res.lost),
+                                res.joint_confidence))
                 if self.step_hook is not None:
                     self.step_hook(self, len(state.frames))
         except Exception as e:     # reported on the main thread
@@ -284,10 +289,12 @@ class TrackJob:
             except queue.Empty:
                 return n
             if item[0] == "frame":
-                _, f, pose, r, lost = item
+                _, f, pose, r, lost, conf = item
                 self.frames.append(f)
                 self.poses.append(pose)
                 self.residuals.append(r)
+                self.confidence.append(np.full(len(TRC_JOINTS), np.nan) if conf is None
+                                       else np.asarray(conf, float))
                 if lost:
                     self.lost.append(f)
                 n += 1
@@ -381,6 +388,8 @@ def finish_job(scene, job):
     obj["mocap_residual"] = float(res[order][0])
     anim_export.write_curve(anim_export.ensure_fcurves(act, obj), '["mocap_residual"]', 0,
                             np.asarray(frames, float), res[order], group="Mocap")
+    if len(job.confidence) == len(job.frames):
+        anim_export.key_confidence(obj, act, frames, np.array(job.confidence, float)[order])
     if job.sized_body is not None:
         # the cone sizes the fit used (sized to the silhouettes) go back on the bones and meshes
         armature.store_body(obj, job.sized_body)

@@ -160,3 +160,36 @@ def test_export_refuses_a_non_mocap_armature(tmp_path):
     with pytest.raises(MocapInputError, match="not a tracked"):
         ax.export_trc(o, tmp_path / "a.trc")
     assert not list(tmp_path.iterdir())
+
+
+def test_joint_confidence_is_keyed_on_the_bones_it_drives():
+    """blender.armature.key_poses(confidence=...): one ``mocap_confidence`` curve per TRC
+    joint on the bone rotating at it, one key per frame with the values given (a frame
+    without a value, NaN, gets no key), bulk-written in the bone's group."""
+    from markerless_mocap.blender import anim_export as ax
+    from markerless_mocap.blender import armature as barm
+    from markerless_mocap.core import body as bd
+    from markerless_mocap.core.joints import TRC_JOINTS
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    obj = barm.build_armature(scene, SKEL, bd.make_body(SKEL, 17))
+    rng = np.random.default_rng(7)
+    conf = rng.uniform(0, 1, (F, len(TRC_JOINTS)))
+    conf[3, TRC_JOINTS.index("r_wrist")] = np.nan
+    frames = np.arange(START, START + F)
+    act = barm.key_poses(obj, SKEL, list(range(F)), _poses(rng), residuals=np.ones(F), scene_frames=frames,
+                         confidence=conf)
+    table = ax.fcurve_table(act, obj)
+    bones = {}
+    for j, name in enumerate(TRC_JOINTS):
+        fc = table[(ax.confidence_path(name), 0)]
+        bones[name] = fc.data_path.split('"')[1]
+        keys = np.array([k.co for k in fc.keyframe_points])
+        want = np.isfinite(conf[:, j])
+        assert keys[:, 0].tolist() == frames[want].astype(float).tolist(), name
+        np.testing.assert_allclose(keys[:, 1], conf[want, j], atol=1e-6)
+        assert fc.group.name == bones[name]
+        scene.frame_set(int(frames[0]))
+        assert obj.pose.bones[bones[name]][ax.CONFIDENCE_PROP] == pytest.approx(conf[0, j], abs=1e-6)
+    assert bones["l_elbow"] == "l_elbow" and bones["r_knee"] == "r_knee" and bones["sacroiliac"] == "HumanoidRoot"
+    assert len(set(bones.values())) == len(TRC_JOINTS)

@@ -50,6 +50,14 @@ def _check_track_action(scene, obj, act, frames):
     assert all(0.0 <= r <= 1000.0 for r in v)
     assert v[-1] == pytest.approx(scene.mocap.last_residual, rel=1e-5)
     assert ('pose.bones["HumanoidRoot"].location', 2) in table
+    # each joint's confidence on the bone it drives: one key per tracked frame, in [0, 1]
+    from markerless_mocap.core.joints import TRC_JOINTS
+    for j in TRC_JOINTS:
+        f, v = _keyed_frames(obj, act, anim_export.confidence_path(j), 0)
+        assert f == [float(x) for x in frames], j
+        assert all(0.0 <= c <= 1.0 for c in v), (j, v)
+    assert anim_export.confidence_path("l_elbow") == 'pose.bones["l_elbow"]["mocap_confidence"]'
+    assert "mocap_confidence" in obj.pose.bones["HumanoidRoot"]
     # keyed poses read back as the tracked joints are somewhere near the actor (pelvis height)
     _, poses, _ = anim_export.read_poses(obj, frames=frames, action=act)
     assert all(0.5 < p.root_t[2] < 1.3 for p in poses)
@@ -118,6 +126,12 @@ def test_cancel_keeps_the_frames_tracked_so_far(ready):
     assert act is not None and act != before and before.name in bpy.data.actions
     assert scene.mocap.tracked_frames == 2
     _check_track_action(scene, obj, act, job.frames)
+    # the keyed confidence is the tracker's, frame for frame (float32 keys)
+    from markerless_mocap.blender import anim_export
+    from markerless_mocap.core.joints import TRC_JOINTS
+    keyed = np.array([_keyed_frames(obj, act, anim_export.confidence_path(j), 0)[1] for j in TRC_JOINTS]).T
+    assert np.asarray(job.confidence).shape == (2, len(TRC_JOINTS))
+    np.testing.assert_allclose(keyed, np.asarray(job.confidence), atol=1e-6)
 
 
 def test_worker_error_is_reported_and_keeps_frames(ready):
@@ -279,5 +293,6 @@ def test_blender_tracks_like_the_command_line(ready):
             s.close()
     state = out[-1][0]
     assert state.config == T.take_config(job.config, inp.work_cameras, sources)
-    for pose_b, (_, _, res, _) in zip(job.poses, out):
+    for pose_b, conf_b, (_, _, res, _) in zip(job.poses, job.confidence, out):
         np.testing.assert_allclose(pose_b.as_vector(), res.pose.as_vector(), atol=1e-9)
+        np.testing.assert_allclose(conf_b, res.joint_confidence, atol=1e-12)
