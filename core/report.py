@@ -15,11 +15,25 @@ from .cost import visible_rim_samples
 from .fileio import atomic_path, atomic_write_text
 
 GREEN, GREY, RED, BLUE = (60, 220, 60), (150, 150, 150), (40, 40, 230), (230, 120, 30)
+#: visible rims of cones the images support poorly (``confidence`` of :func:`draw_model`):
+#: orange under ``CONF_FAIR``, magenta under ``CONF_LOW`` (not red: the ground truth is)
+ORANGE, MAGENTA = (0, 150, 255), (200, 0, 230)
+CONF_FAIR, CONF_LOW = 0.5, 0.25
 
 
-def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None):
+def rim_colour(confidence=None):
+    """Colour of a cone's visible rims: green, or by its confidence (:data:`CONF_FAIR`,
+    :data:`CONF_LOW`) when one is given."""
+    if confidence is None or not np.isfinite(confidence) or confidence >= CONF_FAIR:
+        return GREEN
+    return ORANGE if confidence >= CONF_LOW else MAGENTA
+
+
+def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None, confidence=None):
     """Draw the pose's projected rims on a copy of ``img`` (BGR): visible green, hidden grey;
-    joints (J,3) estimated in blue, ground truth (J,3) in red when given."""
+    joints (J,3) estimated in blue, ground truth (J,3) in red when given.  ``confidence``
+    (C,) per cone (``core.confidence``, the frame's ``cone_confidence``): the visible rims
+    of a cone under :data:`CONF_FAIR` are drawn orange, under :data:`CONF_LOW` magenta."""
     out = img.copy()
     kin = sk.forward_kinematics(skel, pose)
     R, o = body.world_frames(kin)
@@ -31,13 +45,14 @@ def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None):
     vis = vis.reshape(len(body), 2, n)
     ok = np.repeat(rim.valid[..., None], n, axis=2) & front.reshape(len(body), 2, n)
     for c in range(len(body)):
+        seen = rim_colour(None if confidence is None else float(confidence[c]))
         for r in range(2):
             for i in range(n - 1):
                 if ok[c, r, i] and ok[c, r, i + 1]:
-                    col = GREEN if vis[c, r, i] and vis[c, r, i + 1] else GREY
+                    shown = vis[c, r, i] and vis[c, r, i + 1]
                     p0 = tuple(np.round(uv[c, r, i]).astype(int))
                     p1 = tuple(np.round(uv[c, r, i + 1]).astype(int))
-                    cv2.line(out, p0, p1, col, 2 if col == GREEN else 1, cv2.LINE_AA)
+                    cv2.line(out, p0, p1, seen if shown else GREY, 2 if shown else 1, cv2.LINE_AA)
     for pts, col in ((gt, RED), (joints, BLUE)):
         if pts is None:
             continue

@@ -10,6 +10,7 @@ per-frame error plots in pixels and in mm against the ground truth).
 import argparse
 import json
 import os
+import warnings
 
 import numpy as np
 
@@ -109,12 +110,16 @@ def visual_report(take, out, cams, vids, n_overlay=3):
     figs = []
     os.makedirs(os.path.join(out, "report"), exist_ok=True)
     picks = sorted(set(np.linspace(0, len(frames) - 1, n_overlay).astype(int)))
+    cone_conf = rep.get("cone_confidence") or [None] * len(frames)
     for k in picks:
         tiles = []
+        cc = cone_conf[k]
+        conf = None if cc is None else np.array([np.nan if cc.get(n) is None else cc[n] for n in body.names])
         for cam, v in zip(cams, vids):
             with FrameSource(v) as src:
                 img = src.read(frames[k])
-            t = rp.draw_model(img, skel, body, poses[k], cam, joints=est["positions"][k], gt=G[k])
+            t = rp.draw_model(img, skel, body, poses[k], cam, joints=est["positions"][k], gt=G[k],
+                              confidence=conf)
             tiles.append(rp.crop_to_points(t, cam, G[k], margin=0.35))
         h = 480
         row = np.concatenate([cv2.resize(t, (int(t.shape[1] * h / t.shape[0]), h)) for t in tiles], axis=1)
@@ -122,8 +127,9 @@ def visual_report(take, out, cams, vids, n_overlay=3):
         row = cv2.resize(row, (int(row.shape[1] * scale), int(row.shape[0] * scale)))
         p = os.path.join("report", f"overlay_{frames[k]:04d}.png")
         rp.write_png(os.path.join(out, p), row)
-        figs.append((f"frame {frames[k]}: model contours (green visible, grey hidden), joints (blue), "
-                     f"ground truth (red), every camera", p))
+        figs.append((f"frame {frames[k]}: model contours (visible: green, orange where the images support "
+                     f"the cone under {rp.CONF_FAIR:g}, magenta under {rp.CONF_LOW:g}; hidden: grey), "
+                     f"joints (blue), ground truth (red), every camera", p))
     idx = [frames.index(f) for f in rep["lost"]]
     p1 = os.path.join("report", "residual_px.png")
     rp.write_png(os.path.join(out, p1), rp.plot_series([rep["residual_px"]], ["median contour distance (px)"],
@@ -134,6 +140,17 @@ def visual_report(take, out, cams, vids, n_overlay=3):
                                                        title="per-frame joint error against ground truth",
                                                        ylabel="mm", marks=idx))
     figs = [("per-frame residual", p1), ("per-frame error", p2)] + figs
+    conf = [[np.nan if v is None else v for v in row.values()] for row in rep.get("joint_confidence") or []]
+    if conf:
+        C = np.array(conf, float)
+        p3 = os.path.join("report", "confidence.png")
+        with warnings.catch_warnings():          # all-NaN rows (frames without a confidence)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            series = [np.nanmin(C, 1), np.nanmean(C, 1)]
+        rp.write_png(os.path.join(out, p3), rp.plot_series(series, ["lowest joint", "mean over the 15 joints"],
+                                                           title="per-frame joint confidence (0-1)",
+                                                           marks=idx))
+        figs.insert(2, ("per-frame joint confidence (take_confidence.csv)", p3))
     table = {"take": os.path.abspath(take), "cameras": len(cams), "resolution": rep["resolution"],
              "frames": rep["frames"], "MPJPE (mm)": summ["mpjpe_mm"],
              "MPJPE offset-removed (mm)": summ["mpjpe_offset_removed_mm"],

@@ -145,3 +145,31 @@ def test_take_outputs_carry_the_confidence_beside_the_trc(scene, tmp_path):
     assert np.allclose(csv["confidence"][:2], [r.joint_confidence for r in results[:2]], atol=5e-4)
     assert np.isnan(csv["confidence"][2]).all()
     assert trc["positions"].shape == (3, len(TRC_JOINTS), 3) and np.allclose(trc["positions"][0], P, atol=1e-6)
+
+
+def test_overlays_draw_poorly_supported_cones_in_their_own_colour(scene):
+    """core.report.draw_model(confidence=...): the erased forearm's visible rims are drawn
+    magenta (under CONF_LOW), an orange cone orange, the rest green as without a confidence."""
+    from markerless_mocap.core import report as rp
+    skel, body, pose, _, erased = scene
+    r = _tracker(skel, body)._result(erased, pose, 0)
+    cam = erased[0].cam
+    img = np.zeros((cam.size[1], cam.size[0], 3), np.uint8)
+
+    def pixels(im, col):
+        return np.all(im == col, axis=2)
+    plain = rp.draw_model(img, skel, body, pose, cam)
+    conf = r.cone_confidence.copy()
+    conf[body.index("r_shin")] = 0.4                       # between CONF_LOW and CONF_FAIR
+    shown = rp.draw_model(img, skel, body, pose, cam, confidence=conf)
+    assert not pixels(plain, rp.MAGENTA).any() and not pixels(plain, rp.ORANGE).any()
+    assert pixels(shown, rp.MAGENTA).sum() > 20 and pixels(shown, rp.ORANGE).sum() > 20
+    # the magenta is on the left forearm: near its projected axis
+    kin = sk.forward_kinematics(skel, pose)
+    a, b = cam.project(sk.joint_positions(skel, kin, ("l_elbow", "l_wrist")))
+    v, u = np.nonzero(pixels(shown, rp.MAGENTA))
+    q = np.stack([u, v], 1) - a
+    t = np.clip(q @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+    assert np.median(np.linalg.norm(q - t[:, None] * (b - a), axis=1)) < 15
+    # a confidence that is high everywhere draws what no confidence draws
+    assert np.array_equal(rp.draw_model(img, skel, body, pose, cam, confidence=np.ones(len(body))), plain)
