@@ -130,6 +130,7 @@ class BackgroundModel:
         self.ncc_range = (float(ncc_range[0]), float(ncc_range[1]))
         self.texture_noise_factor = float(texture_noise_factor)
         self.grey_noise = 0.0
+        self.learnt_from_take = False   #: set by core.pipeline.background_models: may hold the actor
         self.means = self.sigmas = self.weights = None
         self._cache = None
 
@@ -492,7 +493,7 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
 
 
 def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=60000, iterations=2,
-                     min_area=None, attach=None, down=(0.0, 1.0)):
+                     min_area=None, attach=None, down=(0.0, 1.0), sure=False):
     """Actor silhouette from the model's expected projection and the image's colours:
     bool (H, W).
 
@@ -507,7 +508,11 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     the band, sure background, except the pieces of P(fg) > ``threshold`` connected to the
     band (a limb that moved further than the prediction, where the background model does
     see the actor), which are decided like the band.  Nothing is sure foreground, so a limb
-    that moved from where the prior put it is not kept there.  GrabCut runs on the band's bounding box
+    that moved from where the prior put it is not kept there.  ``sure`` (for a ``prob`` from
+    an empty plate, which does not hold the actor): where P(fg) > 0.95 (eroded by a pixel)
+    the pixel is sure foreground, and outside the prior where P(fg) < 0.05 sure background,
+    as in :func:`silhouette`; the prior then decides only where the plate cannot (a dark
+    actor taken for a shadow, noise).  GrabCut runs on the band's bounding box
     resized to at most ``max_px`` pixels.  Then the clean-up of :func:`silhouette`.
     """
     img = _as_bgr(img)
@@ -546,6 +551,10 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     near, fg = near[y0:y1, x0:x1], fg[y0:y1, x0:x1]
     mask = np.where(fg, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
     mask[~near] = cv2.GC_BGD
+    if sure and prob is not None:
+        pc = np.asarray(prob, np.float32)[y0:y1, x0:x1]
+        mask[near & (pc < 0.05) & ~prior[y0:y1, x0:x1]] = cv2.GC_BGD
+        mask[cv2.erode((near & (pc > 0.95)).astype(np.uint8), _K3) > 0] = cv2.GC_FGD
     crop = np.ascontiguousarray(img[y0:y1, x0:x1])
     s = min(1.0, np.sqrt(max_px / float(crop.shape[0] * crop.shape[1])))
     res = _grabcut(crop, mask, s, iterations) if (mask != cv2.GC_BGD).any() and (mask == cv2.GC_BGD).any() else None
@@ -799,7 +808,8 @@ def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
     prob = None
     if sil is None and prior is not None:
         prob = bg.foreground_probability(img) if bg is not None else None
-        sil = prior_silhouette(img, prior, prob=prob, down=down)
+        sil = prior_silhouette(img, prior, prob=prob, down=down,
+                               sure=bg is not None and not getattr(bg, "learnt_from_take", False))
     if sil is None:
         if bg is None:
             raise MocapInputError("compute_features: needs a background model or a silhouette")

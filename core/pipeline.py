@@ -86,6 +86,9 @@ def background_models(plates, sources, frames, n_median=15):
             lo, hi = (0, n - 1) if n else (min(frames), max(frames))
             idx = np.linspace(lo, hi, min(n_median, hi - lo + 1)).astype(int)
             imgs = [sources[ci].read(int(i)) for i in idx]
+            bg = BackgroundModel().fit(imgs)
+            bg.learnt_from_take = True       # it may hold the actor (features.prior_silhouette)
+            return bg
         return BackgroundModel().fit(imgs)
 
     # one camera per thread: the EM is numpy on large arrays, which releases the GIL
@@ -237,13 +240,6 @@ def model_priors(skel, body, pose, cameras):
     return [body_mask(c, R, o, body.a, body.b, body.k, body.h) for c in cameras]
 
 
-def use_model_prior(plates, model_prior=None):
-    """Whether the silhouettes are found around the model's predicted projection: by
-    default (``model_prior`` None) when no camera has a plate (the background is learnt from
-    the take and holds the actor where he stays on his spot); True / False force it."""
-    return learnt_from_take(plates) if model_prior is None else bool(model_prior)
-
-
 #: the tracker's pixel tolerances (near / lost thresholds) were set on studio takes where
 #: a 1.75 m actor at the rig's centre is this many pixels tall (core.tracker.TrackerConfig
 #: pixel_scale; :func:`pixel_scale`)
@@ -370,7 +366,7 @@ MAX_MODEL_LENGTH_MISMATCH = 0.10
 
 
 def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
-                 skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX, model_prior=None):
+                 skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX, model_prior=True):
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
@@ -385,7 +381,7 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     plates (or the take).  ``work_actor_px``: footage that shows the actor taller than
     this is tracked on frames resized to it (:func:`working_rig`; 0: full resolution).
     The tracker's pixel tolerances follow the actor's size in the images
-    (:func:`with_pixel_scale`).  ``model_prior``: see :func:`use_model_prior`.
+    (:func:`with_pixel_scale`).  ``model_prior``: see :func:`track_loop`.
     """
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
     cfg = take_config(config, cameras, sources)
@@ -413,17 +409,21 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
 
 
 def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=None, init_joints=None,
-               cancel=None, model_prior=None):
+               cancel=None, model_prior=True):
     """The per-frame loop of :func:`track_frames` and of Blender's track job: for each of
     ``frames``, ``read_images(frame)`` (one image per camera), silhouettes and edges
     (:func:`observe`), the first frame initialised from ``pose0`` (the cones sized, a lost
     start warned of: :func:`start_warning`), the others tracked; each frame recorded in
     ``state`` (a :class:`TakeResult`).  ``cancel`` (a threading.Event) is checked before
-    each frame.  ``model_prior``: see :func:`use_model_prior` (the prior is the model at
-    ``pose0`` on the first frame, at the tracker's prediction after).
+    each frame.  ``model_prior``: the silhouettes are found around the body model's
+    projection (``features.prior_silhouette``; at ``pose0`` on the first frame, at the
+    tracker's prediction after): with a plate, the plate decides where it sees the actor
+    or the background clearly and the prior where it cannot (a dark actor taken for a
+    shadow, sensor noise); without one (a background learnt from the take holds an actor
+    who stays on his spot), the prior and the image's colours.  False: the background
+    model alone (``features.silhouette``).
     Yields ``(state, frame, FrameResult, joints (15, 3))``."""
     skel = tracker.skel
-    prior = use_model_prior(plates, model_prior)
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool:
         for n, fi in enumerate(frames):
             if cancel is not None and cancel.is_set():
@@ -431,7 +431,7 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
             t0 = time.perf_counter()
             images = read_images(fi)
             priors = (model_priors(skel, tracker.body, pose0 if n == 0 else tracker.predict(), cameras)
-                      if prior else None)
+                      if model_prior else None)
             obs = observe(images, cameras, bgs, pool, priors=priors)
             if n == 0:
                 res = tracker.initialise(obs, pose0, joints=init_joints, images=images)

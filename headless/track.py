@@ -36,7 +36,7 @@ from ..core.calib_io import load_calibration
 from ..core.confidence import CSV_FILE as CONFIDENCE_CSV
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames,
-                             use_model_prior, working_cameras, write_take_outputs)
+                             working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
 from ..core.video import (align_footage, fit_cameras_to_footage, open_footage, open_plate, parse_frame_range,
@@ -88,11 +88,10 @@ def add_arguments(p):
                    help="track footage in which a 1.75 m actor at the rig's centre looks taller than PX "
                         "pixels on frames resized so that he is PX tall: faster, less accurate (default "
                         f"{WORK_ACTOR_PX}: full resolution)")
-    p.add_argument("--model-prior", choices=("auto", "on", "off"), default="auto",
-                   help="find the silhouettes around the body model's predicted projection (colour "
-                        "segmentation in a band around it) instead of from the background model alone; "
-                        "auto: when no plate is given and the start is --init-joints (a background learnt from the "
-                        "take holds an actor who stays on his spot)")
+    p.add_argument("--model-prior", choices=("on", "off"), default="on",
+                   help="find the silhouettes around the body model's predicted projection (a colour "
+                        "segmentation in a band around it, the plate deciding where it can) instead of from "
+                        "the background model alone (off: the plate alone; default on)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -225,15 +224,13 @@ def run(args):
         actor = load_body_model(args.body_model)
         config = dataclasses.replace(config, size_from_silhouettes=False)
         init_report["body_model_file"] = os.path.abspath(args.body_model)
-    prior = {"auto": None, "on": True, "off": False}[getattr(args, "model_prior", "auto")]
-    if args.init == "auto" and prior:
-        raise MocapInputError("--model-prior on needs a first pose (--init-joints or --body-model): "
-                              "the automatic start finds it from the silhouettes alone")
-    init_report["model_prior"] = args.init != "auto" and use_model_prior(plates, prior)
+    prior = getattr(args, "model_prior", "on") == "on"
+    init_report["model_prior"] = prior
     if args.init == "auto":
         from ..core.autoinit import auto_track_frames
         tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
-                                    config=config, report=init_report, work_actor_px=work, actor_model=actor)
+                                    config=config, report=init_report, work_actor_px=work, actor_model=actor,
+                                    model_prior=prior)
     else:
         _, joints = load_init_joints(args.init_joints, cameras)
         skel, body = actor if actor is not None else (None, None)

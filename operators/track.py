@@ -177,12 +177,12 @@ def fit_frame(inputs, scene_frame, skel, body, pose0, config=None):
     return Tracker(skel, body, with_pixel_scale(config, inputs.work_cameras)).initialise(obs, pose0)
 
 
-def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None, model_prior=None):
+def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None, model_prior=True):
     """Generator over ``scene_frames``: yields ``(state, scene_frame, FrameResult, joints
     (15, 3))`` like ``core.pipeline.track_frames``; ``state`` is the same
     ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
     ``cancel`` (a ``threading.Event``) is checked before each frame; ``model_prior`` as
-    ``core.pipeline.use_model_prior``'s.  No bpy."""
+    ``core.pipeline.track_loop``'s.  No bpy."""
     cams = inputs.work_cameras
     sources, plates = inputs.open()
     try:
@@ -225,7 +225,7 @@ class TrackJob:
     pose0: object
     object_name: str = ""
     config: object = None
-    model_prior: object = None     #: core.pipeline.use_model_prior's switch (None: without plates)
+    model_prior: bool = True       #: core.pipeline.track_loop's switch
     step_hook: object = None
     queue: object = field(default_factory=queue.Queue)
     cancel_event: object = field(default_factory=threading.Event)

@@ -7,7 +7,7 @@ from markerless_mocap.core import body as bd
 from markerless_mocap.core import skeleton as sk
 from markerless_mocap.core.camera import Camera, look_at_rotation
 from markerless_mocap.core.features import prior_silhouette
-from markerless_mocap.core.pipeline import model_priors, use_model_prior
+from markerless_mocap.core.pipeline import model_priors
 from markerless_mocap.core.rims import body_mask, cone_surface_points
 
 
@@ -99,7 +99,7 @@ def test_prior_silhouette_reaches_a_limb_the_background_model_sees():
     assert _iou(seen, truth) > 0.9
 
 
-def test_model_priors_project_the_posed_body_and_the_default_rule():
+def test_model_priors_project_the_posed_body():
     cam = _camera(w=400, h=600, eye=(0.0, -4.5, 1.0), f=450.0)
     skel = sk.Skeleton.generic(1.75)
     body = bd.make_body(skel, 17)
@@ -108,6 +108,28 @@ def test_model_priors_project_the_posed_body_and_the_default_rule():
     ys, xs = np.nonzero(m)
     px_height = ys.max() - ys.min()
     assert 0.8 * 450 * 1.75 / 4.5 < px_height < 1.1 * 450 * 1.75 / 4.5
-    assert use_model_prior(None) and use_model_prior([None, None])
-    assert not use_model_prior([None, object()])
-    assert use_model_prior([object()], True) and not use_model_prior(None, False)
+
+
+def test_with_a_plate_the_plate_decides_where_it_can_and_the_prior_where_it_cannot():
+    """``sure`` (P(fg) from an empty plate): the actor's left part has the background's
+    colours, but the plate sees it (P = 0.99): colour alone drops it, the plate keeps it.
+    A part the plate misses (P = 0.01 on the actor: a dark leg taken for a shadow) is kept
+    where the prior puts it."""
+    img, truth = _scene(arm=False)
+    rng = np.random.default_rng(5)
+    camo = truth.copy()
+    camo[:, 150:] = False
+    img[camo] = np.clip(rng.normal((90, 140, 90), 12, (int(camo.sum()), 3)), 0, 255).astype(np.uint8)
+    prior = np.zeros_like(truth, np.uint8)
+    cv2.ellipse(prior, (160, 120), (28, 78), 0, 0, 360, 1, -1)
+    prior = prior > 0
+    prob = np.where(truth, 0.99, 0.01).astype(np.float32)
+    colour = prior_silhouette(img, prior, prob=prob, band=14)
+    plate = prior_silhouette(img, prior, prob=prob, band=14, sure=True)
+    assert colour[camo].mean() < 0.5                          # colour alone: background
+    assert plate[camo].mean() > 0.95 and _iou(plate, truth) > 0.95
+    missed = np.where(truth & (np.arange(truth.shape[0])[:, None] < 150), 0.99, 0.01).astype(np.float32)
+    kept = prior_silhouette(img, prior, prob=missed, band=14, sure=True)
+    lower = truth & prior & ~camo                             # the red part the plate misses
+    lower[:150, :] = False
+    assert kept[lower].mean() > 0.9

@@ -241,8 +241,8 @@ def test_track_panel_switches_reach_the_tracker(ready):
 def test_a_lost_first_frame_without_plates_is_reported(ready):
     """The worker passes core.pipeline.start_warning's text to the main thread: without
     plates and without the model prior the tiny take's standing actor is learnt as
-    background and the first frame is lost; with the prior (the default without plates,
-    as on the command line) the first fit's residual is much lower (100 -> 11 px; on this
+    background and the first frame is lost; with the prior (the default, as on the
+    command line) the first fit's residual is much lower (100 -> 11 px; on this
     200x150 take the frame is still flagged lost)."""
     from markerless_mocap.operators import track as T
     job = T.make_job(ready, ready.frame_start, ready.frame_start)

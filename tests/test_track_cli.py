@@ -207,7 +207,7 @@ def test_without_plates_and_without_the_model_prior_a_still_actor_is_reported(tr
 
 
 def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_path):
-    """No --plate (default --model-prior auto): the silhouettes are segmented around the
+    """No --plate (default --model-prior on): the silhouettes are segmented around the
     model's predicted projection, so the still actor is seen: no frame lost, no warning, and
     the joints within 30 mm of the truth on the first frames."""
     r = cli(*_without_plates(tmp_path / "np", "0:4"))
@@ -217,15 +217,6 @@ def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_
     est = read_trc(str(tmp_path / "np" / "take.trc"))["positions"]
     gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:len(est)]
     assert evaluate.summary(est, gt)["mpjpe_mm"] < 30.0
-
-
-def test_the_model_prior_needs_a_first_pose(tmp_path):
-    a = _without_plates(tmp_path / "auto", "0:2", ("--model-prior", "on"))
-    i = a.index("--init-joints")
-    a[i:i + 2] = ["--init", "auto"]
-    r = cli(*a)
-    assert r.returncode != 0 and "--model-prior on needs a first pose" in r.stderr
-    assert not (tmp_path / "auto").exists()
 
 
 def test_footage_at_another_size_than_calibrated_is_fitted_and_said(tracked, tmp_path):
