@@ -19,6 +19,7 @@ from markerless_mocap.core.calib_io import load_calibration  # noqa: E402
 from markerless_mocap.core.errors import MocapInputError  # noqa: E402
 from markerless_mocap.core.joints import TRC_JOINTS  # noqa: E402
 from markerless_mocap.core.trc import read_trc  # noqa: E402
+from markerless_mocap.core.video import FrameSource  # noqa: E402
 from markerless_mocap.studio import take as T  # noqa: E402
 from markerless_mocap.studio.render import render_actor_mask  # noqa: E402
 from markerless_mocap.studio.room import ROOM_HALF, sun_direction  # noqa: E402
@@ -28,15 +29,8 @@ J = {n: i for i, n in enumerate(TRC_JOINTS)}
 
 
 def _frames(path):
-    cap = cv2.VideoCapture(path)
-    out = []
-    while True:
-        ok, im = cap.read()
-        if not ok:
-            break
-        out.append(im)
-    cap.release()
-    return np.stack(out)
+    with FrameSource(path) as src:
+        return np.stack([src.read(i) for i in range(src.frame_count)])
 
 
 def _grey(im):
