@@ -227,8 +227,13 @@ class BackgroundModel:
             wt /= wt.sum(0, keepdims=True)
         return mu, var, wt
 
-    def foreground_probability(self, img):
-        """P(actor | colour) per pixel: float32 (H, W) in [0, 1] (module docstring)."""
+    def foreground_probability(self, img, direct=False):
+        """P(actor | colour) per pixel: float32 (H, W) in [0, 1] (module docstring).
+
+        ``direct``: also return the same posterior with the background explaining a pixel
+        only as itself, not as its shadow (``(p, p_direct)``): a pixel with a low ``p`` but
+        a high ``p_direct`` is background only as a shadow, which a dark actor of the
+        background's chroma also is."""
         if self.means is None:
             raise MocapInputError("background model used before fit()")
         img = _as_bgr(img)
@@ -242,6 +247,7 @@ class BackgroundModel:
         I0, I1, I2 = cv2.split(f)
         II = I0 * I0 + I1 * I1 + I2 * I2
         pbg = np.zeros((h, w), np.float32)
+        pdir = np.zeros((h, w), np.float32) if direct else None
         lo, hi = self.shadow_range
         tex = self.shadow_plausibility(img) if self.shadow_texture else None
         for m0, m1, m2, mm, inv_mm, inv2v, c_dir, c_sh in self._cache:
@@ -256,7 +262,10 @@ class BackgroundModel:
             np.maximum(c2, 0.0, out=c2)
             d2 *= inv2v
             c2 *= inv2v
-            pbg += c_dir * cv2.exp(-d2)
+            dk = c_dir * cv2.exp(-d2)
+            pbg += dk
+            if direct:
+                pdir += dk
             sh = c_sh * cv2.exp(-c2)
             if tex is not None:
                 sh *= tex
@@ -264,6 +273,10 @@ class BackgroundModel:
         u = np.float32(self.fg_prior * np.exp(_LOG_U))
         pbg *= np.float32(1.0 - self.fg_prior)
         pbg += u
+        if direct:
+            pdir *= np.float32(1.0 - self.fg_prior)
+            pdir += u
+            return (u / pbg).astype(np.float32), (u / pdir).astype(np.float32)
         return (u / pbg).astype(np.float32)
 
     def shadow_plausibility(self, img):
@@ -493,7 +506,7 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
 
 
 def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=60000, iterations=2,
-                     min_area=None, attach=None, down=(0.0, 1.0), sure=False):
+                     min_area=None, attach=None, down=(0.0, 1.0), sure=False, prob_direct=None):
     """Actor silhouette from the model's expected projection and the image's colours:
     bool (H, W).
 
@@ -511,8 +524,10 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     that moved from where the prior put it is not kept there.  ``sure`` (for a ``prob`` from
     an empty plate, which does not hold the actor): where P(fg) > 0.95 (eroded by a pixel)
     the pixel is sure foreground, and outside the prior where P(fg) < 0.05 sure background,
-    as in :func:`silhouette`; the prior then decides only where the plate cannot (a dark
-    actor taken for a shadow, noise).  GrabCut runs on the band's bounding box
+    as in :func:`silhouette` -- or, given ``prob_direct`` (``BackgroundModel.
+    foreground_probability(direct=True)``), only where the plate explains the pixel as
+    itself (P_direct < 0.05), not as its shadow; the prior then decides only where the plate
+    cannot (a dark actor taken for a shadow, noise).  GrabCut runs on the band's bounding box
     resized to at most ``max_px`` pixels.  Then the clean-up of :func:`silhouette`.
     """
     img = _as_bgr(img)
@@ -553,7 +568,8 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     mask[~near] = cv2.GC_BGD
     if sure and prob is not None:
         pc = np.asarray(prob, np.float32)[y0:y1, x0:x1]
-        mask[near & (pc < 0.05) & ~prior[y0:y1, x0:x1]] = cv2.GC_BGD
+        pb = pc if prob_direct is None else np.asarray(prob_direct, np.float32)[y0:y1, x0:x1]
+        mask[near & (pb < 0.05) & ~prior[y0:y1, x0:x1]] = cv2.GC_BGD
         mask[cv2.erode((near & (pc > 0.95)).astype(np.uint8), _K3) > 0] = cv2.GC_FGD
     crop = np.ascontiguousarray(img[y0:y1, x0:x1])
     s = min(1.0, np.sqrt(max_px / float(crop.shape[0] * crop.shape[1])))
@@ -807,9 +823,13 @@ def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
     img = _as_bgr(img)
     prob = None
     if sil is None and prior is not None:
-        prob = bg.foreground_probability(img) if bg is not None else None
-        sil = prior_silhouette(img, prior, prob=prob, down=down,
-                               sure=bg is not None and not getattr(bg, "learnt_from_take", False))
+        sure = bg is not None and not getattr(bg, "learnt_from_take", False)
+        direct = None
+        if sure:
+            prob, direct = bg.foreground_probability(img, direct=True)
+        else:
+            prob = bg.foreground_probability(img) if bg is not None else None
+        sil = prior_silhouette(img, prior, prob=prob, down=down, sure=sure, prob_direct=direct)
     if sil is None:
         if bg is None:
             raise MocapInputError("compute_features: needs a background model or a silhouette")

@@ -64,6 +64,19 @@ def test_probability_map_and_shadow(scene):
     assert np.mean(naive[shadow] > 0.5) > 0.9
 
 
+def test_direct_probability_tells_a_shadow_from_the_plate_itself(scene):
+    """``direct=True``: the same posterior with the background explaining a pixel only as
+    itself: the shadow is background by ``p`` and not by ``p_direct``; the plate's own
+    pixels are background by both; the returned ``p`` is the plain call's."""
+    plates, img, ell, shadow, bg = scene
+    p, p_direct = bg.foreground_probability(img, direct=True)
+    assert np.array_equal(p, bg.foreground_probability(img))
+    assert np.mean(p[shadow] > 0.5) < 0.01 and np.mean(p_direct[shadow] > 0.5) > 0.9
+    rest = ~cv2.dilate((ell | shadow).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    assert np.mean(p_direct[rest] > 0.5) < 0.002
+    assert np.all(p_direct >= p - 1e-6)
+
+
 def test_dark_same_chroma_actor_is_not_shadow():
     """Brown trousers on a wooden floor: a patch that is the background's own colour at 0.55
     of its brightness but hides its texture is the actor; a shadow of the same darkness that

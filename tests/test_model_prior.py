@@ -133,3 +133,20 @@ def test_with_a_plate_the_plate_decides_where_it_can_and_the_prior_where_it_cann
     lower = truth & prior & ~camo                             # the red part the plate misses
     lower[:150, :] = False
     assert kept[lower].mean() > 0.9
+
+
+def test_with_a_plate_a_part_it_takes_for_a_shadow_is_not_sure_background():
+    """The actor lies 6 px beside the prior, and the plate takes all of him for a shadow
+    (P = 0.01) though not for the plate itself (P_direct = 0.99): the strip outside the prior
+    is sure background by P alone, and left to the image's colours given P_direct."""
+    img, truth = _scene(shift=6, arm=False)
+    prior = np.zeros_like(truth, np.uint8)
+    cv2.ellipse(prior, (160, 120), (30, 80), 0, 0, 360, 1, -1)
+    prior = prior > 0
+    prob = np.full(truth.shape, 0.01, np.float32)
+    direct = np.where(truth, 0.99, 0.01).astype(np.float32)
+    strip = truth & ~prior
+    by_p = prior_silhouette(img, prior, prob=prob, band=12, sure=True)
+    by_direct = prior_silhouette(img, prior, prob=prob, band=12, sure=True, prob_direct=direct)
+    assert by_p[strip].mean() < 0.1
+    assert by_direct[strip].mean() > 0.8 and _iou(by_direct, truth) > 0.9
