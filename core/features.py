@@ -442,6 +442,29 @@ def _grabcut(crop, mask, scale, iterations):
     return res_s > 0
 
 
+def _clean_up_sizes(H, W, min_area, attach):
+    """The clean-up's defaults for an (H, W) image: ``min_area`` 0.05% of the image (at
+    least 20 px), ``attach`` 1.5% of its larger side (at least 3 px)."""
+    if min_area is None:
+        min_area = max(20, int(0.0005 * H * W))
+    if attach is None:
+        attach = max(3, int(round(0.015 * max(H, W))))
+    return min_area, attach
+
+
+def _clean_up_box(res, shape, box, min_area, attach, down, prob=None):
+    """A silhouette decided in ``box`` = (y0, y1, x0, x1) (bool ``res`` of the box's size),
+    cleaned up (opening 3x3, ``_remove_small``; padded by 1 px so that holes are told from
+    the outside) and placed in an all-background (H, W) = ``shape`` image."""
+    y0, y1, x0, x1 = box
+    res = np.pad(res, 1)
+    res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
+    out = np.zeros(shape, bool)
+    out[y0:y1, x0:x1] = _remove_small(res, min_area, attach=attach,
+                                      prob=None if prob is None else np.pad(prob, 1), down=down)[1:-1, 1:-1]
+    return out
+
+
 def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
                half_res_above=60000, iterations=1, prob=None, attach=None, down=(0.0, 1.0)):
     """Actor silhouette: bool (H, W).
@@ -466,10 +489,7 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
             raise MocapInputError(f"silhouette: probability map {p.shape} does not match "
                                   f"the image {img.shape[:2]}")
     H, W = p.shape
-    if min_area is None:
-        min_area = max(20, int(0.0005 * H * W))
-    if attach is None:
-        attach = max(3, int(round(0.015 * max(H, W))))
+    min_area, attach = _clean_up_sizes(H, W, min_area, attach)
     fg = p > threshold
     fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
     fg = _remove_small(fg, min_area, fill_holes=False, attach=attach, prob=p, down=down)
@@ -495,24 +515,17 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     else:
         res |= sure_fg
         res &= ~sure_bg
-    # clean-up inside the box (everything outside is background); pad by 1 px so
-    # that holes are told from the outside correctly
-    res = np.pad(res, 1)
-    res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
-    out = np.zeros((H, W), bool)
-    out[y0:y1, x0:x1] = _remove_small(res, min_area, attach=attach,
-                                      prob=np.pad(pc, 1), down=down)[1:-1, 1:-1]
-    return out
+    return _clean_up_box(res, (H, W), (y0, y1, x0, x1), min_area, attach, down, prob=pc)
 
 
 def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=60000, iterations=2,
                      min_area=None, attach=None, down=(0.0, 1.0), sure=False, prob_direct=None):
-    """Actor silhouette from the model's expected projection and the image's colours:
-    bool (H, W).
+    """Actor silhouette from the model's expected projection, the background model and
+    the image's colours: bool (H, W).
 
-    For footage whose background model may hold the actor (no empty plate: a background
-    learnt from a take where he stays on his spot has him in it, so the plate's colour
-    test sees nothing there).  ``prior``: bool (H, W), the body model's projection at the
+    With a plate, where the plate cannot tell (a dark actor taken for a shadow, sensor
+    noise); without one, where a background learnt from a take in which the actor stays on
+    his spot holds him.  ``prior``: bool (H, W), the body model's projection at the
     predicted pose (``rims.body_mask``).  GrabCut decides every pixel within ``band`` px
     of the prior (default a tenth of the square root of its area, at least 4 px, about
     3.5% of the actor's height in the image) with colour models of its own: probable
@@ -520,8 +533,8 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     optional) exceeds ``threshold``, probable background elsewhere in the band; beyond
     the band, sure background, except the pieces of P(fg) > ``threshold`` connected to the
     band (a limb that moved further than the prediction, where the background model does
-    see the actor), which are decided like the band.  Nothing is sure foreground, so a limb
-    that moved from where the prior put it is not kept there.  ``sure`` (for a ``prob`` from
+    see the actor), which are decided like the band.  Without ``sure`` nothing is sure
+    foreground, so a limb that moved from where the prior put it is not kept there.  ``sure`` (for a ``prob`` from
     an empty plate, which does not hold the actor): where P(fg) > 0.95 (eroded by a pixel)
     the pixel is sure foreground, and outside the prior where P(fg) < 0.05 sure background,
     as in :func:`silhouette` -- or, given ``prob_direct`` (``BackgroundModel.
@@ -535,10 +548,7 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
     H, W = prior.shape
     if img.shape[:2] != (H, W):
         raise MocapInputError(f"prior_silhouette: prior {prior.shape} does not match the image {img.shape[:2]}")
-    if min_area is None:
-        min_area = max(20, int(0.0005 * H * W))
-    if attach is None:
-        attach = max(3, int(round(0.015 * max(H, W))))
+    min_area, attach = _clean_up_sizes(H, W, min_area, attach)
     area = int(prior.sum())
     if area == 0:
         return np.zeros((H, W), bool)
@@ -578,11 +588,7 @@ def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=600
         res = fg
     else:
         res &= near
-    res = np.pad(res, 1)
-    res = cv2.morphologyEx(res.astype(np.uint8), cv2.MORPH_OPEN, _K3).astype(bool)
-    out = np.zeros((H, W), bool)
-    out[y0:y1, x0:x1] = _remove_small(res, min_area, attach=attach, down=down)[1:-1, 1:-1]
-    return out
+    return _clean_up_box(res, (H, W), (y0, y1, x0, x1), min_area, attach, down)
 
 
 # --------------------------------------------------------------------------- colour edges
@@ -823,7 +829,7 @@ def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
     img = _as_bgr(img)
     prob = None
     if sil is None and prior is not None:
-        sure = bg is not None and not getattr(bg, "learnt_from_take", False)
+        sure = bg is not None and not bg.learnt_from_take
         direct = None
         if sure:
             prob, direct = bg.foreground_probability(img, direct=True)

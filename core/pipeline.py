@@ -78,7 +78,8 @@ def background_models(plates, sources, frames, n_median=15):
     stays in those frames he is learnt as background: see :func:`start_warning`.
     """
     def one(ci):
-        if plates and plates[ci] is not None:
+        from_take = not (plates and plates[ci] is not None)
+        if not from_take:
             pl = plates[ci]
             imgs = [pl.read(i) for i in range(min(pl.frame_count, 10))]
         else:
@@ -86,10 +87,9 @@ def background_models(plates, sources, frames, n_median=15):
             lo, hi = (0, n - 1) if n else (min(frames), max(frames))
             idx = np.linspace(lo, hi, min(n_median, hi - lo + 1)).astype(int)
             imgs = [sources[ci].read(int(i)) for i in idx]
-            bg = BackgroundModel().fit(imgs)
-            bg.learnt_from_take = True       # it may hold the actor (features.prior_silhouette)
-            return bg
-        return BackgroundModel().fit(imgs)
+        bg = BackgroundModel().fit(imgs)
+        bg.learnt_from_take = from_take      # it may hold the actor (features.prior_silhouette)
+        return bg
 
     # one camera per thread: the EM is numpy on large arrays, which releases the GIL
     # (with the EM's per-channel differences, 4 cameras at 800x600 plates of 5 frames:
