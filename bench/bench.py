@@ -9,7 +9,8 @@ ring), and a 4-camera take of another actor (other height and build) on a genera
 an opposite pair (whose silhouettes mirror each other), this subset holds only one.  Prints, per motion,
 camera count and resolution: MPJPE over the 12 limb joints (raw and after removing each
 joint's mean offset), mean bone-direction angle error, the fraction of frames not
-flagged lost, and the median seconds per frame with the machine's core count.
+flagged lost, the frames where a limb is folded into the trunk (core.evaluate.folded_limbs),
+and the median seconds per frame with the machine's core count.
 A benchmark prints figures; it never fails on a slow machine.
 """
 import argparse
@@ -282,12 +283,13 @@ def main(argv=None):
                   f"{s['seconds_per_frame']:.2f} s/frame", flush=True)
     print()
     print(f"| motion | cameras | resolution | MPJPE (mm) | offset-removed (mm) | wrist+ankle (mm) | "
-          f"angle (deg) | frames tracked | s/frame ({os.cpu_count()} cores) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          f"angle (deg) | frames tracked | frames with a limb folded | s/frame ({os.cpu_count()} cores) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for s in rows:
         print(f"| {s['motion']} | {s['cameras']} | {s['resolution'][0]}x{s['resolution'][1]} | "
               f"{s['mpjpe_mm']:.1f} | {s['mpjpe_offset_removed_mm']:.1f} | {s['wrist_ankle_mm']:.1f} | "
-              f"{s['angle_error_deg']:.1f} | {100 * s['tracked_fraction']:.0f}% | {s['seconds_per_frame']:.2f} |")
+              f"{s['angle_error_deg']:.1f} | {100 * s['tracked_fraction']:.0f}% | {len(s['folded_frames'])} | "
+              f"{s['seconds_per_frame']:.2f} |")
     os.makedirs(os.path.dirname(a.json), exist_ok=True)
     from markerless_mocap.core.fileio import atomic_write_text
     atomic_write_text(a.json, json.dumps(rows, indent=1))

@@ -4,6 +4,9 @@
 * MPJPE offset-removed: the same after subtracting each joint's mean offset over the
   take (what remains once the constant difference between the model's joint-centre
   definition and the actor rig's is taken out; it measures the *motion* error).
+* Folded limbs (:func:`folded_limbs`): frames where an arm or a leg of the estimate lies
+  inside the trunk while the reference's does not (the failure of a fit that lost a limb
+  and pulled it into the trunk's silhouette).
 * Angle error: for the 8 limb bones (upper arms, forearms, thighs, shins) and the
   trunk (sacroiliac -> vc7), the angle between the estimated and true bone directions,
   mean over bones and frames.  Convention-free: it does not depend on how either
@@ -45,11 +48,52 @@ def bone_angle_errors(est, gt, names=TRC_JOINTS, bones=BONES):
     return np.stack(out, 1)
 
 
+#: limbs checked by :func:`folded_limbs`: name -> the joints below the trunk's attachment
+LIMBS = {"l_arm": ("l_elbow", "l_wrist"), "r_arm": ("r_elbow", "r_wrist"),
+         "l_leg": ("l_knee", "l_ankle"), "r_leg": ("r_knee", "r_ankle")}
+#: a joint this close to the trunk's axis (sacroiliac -> vc7 segment), metres, is inside
+#: the trunk (a torso is 0.2-0.35 m wide and 0.18-0.25 m deep)
+TRUNK_RADIUS_M = 0.15
+#: ... and counts as folded there when the reference has it at least this much further out
+FOLD_MARGIN_M = 0.10
+
+
+def _segment_distance(p, a, b):
+    """(...,) distance of points p (..., 3) to the segments a -> b (..., 3)."""
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def folded_limbs(est, ref, names=TRC_JOINTS, radius=TRUNK_RADIUS_M, margin=FOLD_MARGIN_M):
+    """Frames where a limb of ``est`` is folded into the trunk: its elbow / wrist (knee /
+    ankle) lies within ``radius`` of the estimate's trunk axis (the sacroiliac -> vc7
+    segment) while in ``ref`` (the ground truth, or joints triangulated from a keypoint
+    detector on real footage) the same joint is at least ``margin`` further from the
+    reference's trunk axis.  A limb the reference does not have (NaN) is not judged.
+
+    est, ref : (F, J, 3) metres, joints in ``names`` order.
+    Returns a dict limb name -> sorted list of frame indices (empty lists included)."""
+    est, ref = np.asarray(est, float), np.asarray(ref, float)
+    ia, ib = names.index("sacroiliac"), names.index("vc7")
+    out = {}
+    for limb, joints in LIMBS.items():
+        bad = np.zeros(len(est), bool)
+        for j in _idx(names, joints):
+            de = _segment_distance(est[:, j], est[:, ia], est[:, ib])
+            dr = _segment_distance(ref[:, j], ref[:, ia], ref[:, ib])
+            with np.errstate(invalid="ignore"):
+                bad |= (de < radius) & (dr > de + margin)
+        out[limb] = [int(f) for f in np.flatnonzero(bad)]
+    return out
+
+
 def summary(est, gt, lost_frames=(), names=TRC_JOINTS):
     """Dict of the figures reported by ``make bench`` and the demo report."""
     raw, off = joint_errors(est, gt, names)
     ang = bone_angle_errors(est, gt, names)
     F = len(raw)
+    folded = folded_limbs(est, gt, names)
     return {
         "frames": F,
         "mpjpe_mm": float(1000 * raw.mean()),
@@ -59,4 +103,6 @@ def summary(est, gt, lost_frames=(), names=TRC_JOINTS):
         "wrist_ankle_mm": float(1000 * raw[:, _idx(LIMB_JOINTS, ["l_wrist", "r_wrist", "l_ankle", "r_ankle"])].mean()),
         "angle_error_deg": float(ang.mean()),
         "tracked_fraction": float(1 - len(lost_frames) / max(F, 1)),
+        "folded_limbs": folded,
+        "folded_frames": sorted({f for v in folded.values() for f in v}),
     }
