@@ -1,5 +1,5 @@
 """Automatic initialisation of a take: find, orient, pose and size the actor from the
-silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.md §8).
+silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, docs/method.md §8.4).
 
 1. **Visual hull** (:func:`visual_hull`): a voxel grid over the volume seen by >= 3
    cameras (2 when only 2 have a silhouette), carved by the silhouettes (coarse 8 cm grid on dilated silhouettes, then

@@ -1,4 +1,4 @@
-"""The body: truncated elliptical cones attached to the chain's segments (method.md §2).
+"""The body: truncated elliptical cones attached to the chain's segments (docs/method.md §2).
 
 Cone local frame (a translated copy of its segment's frame): base ellipse in z = 0,
 axis +z, height h::

@@ -132,7 +132,7 @@ def end_site_positions(skel, world_positions, world_rotations):
 
 def hanim_from_world(names, parents, world_positions, world_rotations, rest_frame_positions,
                      rest_frame_rotations, end_sites=None):
-    """Convert a kinematic chain's own world frames to an H-Anim style BVH (method.md section 12).
+    """Convert a kinematic chain's own world frames to an H-Anim style BVH (docs/method.md §12).
 
     names : J str; parents : (J,) int (-1 root); world_positions (F, J, 3) metres and
     world_rotations (F, J, 3, 3) of the chain's own joint frames at each frame; rest_frame_positions

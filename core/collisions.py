@@ -1,4 +1,4 @@
-"""Collisions between the body's cones: a repulsion residual for the LM (method.md §9, thesis §7).
+"""Collisions between the body's cones: a repulsion residual for the LM (docs/method.md §9, thesis §7).
 
 Pipeline per evaluation (all vectorised over cone pairs):
 
@@ -135,7 +135,7 @@ def obb_overlap(c1, A1, e1, c2, A2, e2):
 def closest_points_segments(A, u, C, v, parallel_tol=1e-10):
     """Closest points of the segments ``A + s u`` and ``C + t v``, s, t in [0, 1].
 
-    A, u, C, v (N,3) (or (3,)).  Unclamped solution (method.md §9, erratum on t)::
+    A, u, C, v (N,3) (or (3,)).  Unclamped solution (docs/method.md §9, erratum on t)::
 
         w0 = C - A,  den = (u.v)^2 - |u|^2 |v|^2
         s = ((w0.v)(u.v) - (w0.u)|v|^2) / den,  t = (|u|^2 (w0.v) - (u.v)(w0.u)) / den

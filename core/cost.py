@@ -1,4 +1,4 @@
-"""The symmetric chamfer cost and its analytic Jacobian (method.md §6-7).
+"""The symmetric chamfer cost and its analytic Jacobian (docs/method.md §6-7).
 
 For a pose displacement ``x`` (44,) the residual vector stacks, over cameras c:
 
@@ -194,7 +194,7 @@ class ChamferCost:
 
     def set_point_targets(self, segs, local, targets, weights):
         """Pull points fixed in segments toward 3-D targets (the particle filters' coupling,
-        method.md §10): residual ``w_t (O_t - E_t)`` with O_t = segment origin + R local_t.
+        docs/method.md §10): residual ``w_t (O_t - E_t)`` with O_t = segment origin + R local_t.
 
         segs (T,) segment indices, local (T, 3) m in the segment frames, targets (T, 3) m,
         weights (T,) per metre."""

@@ -1,4 +1,4 @@
-"""Image features for the tracker (method.md §5, §6): silhouettes, colour edges,
+"""Image features for the tracker (docs/method.md §5, §6): silhouettes, colour edges,
 chamfer maps, bilinear reads, model-based oriented edges.
 
 Conventions: images are uint8 ``(H, W, 3)`` **BGR**; pixel coordinates ``(u, v)``
@@ -743,7 +743,7 @@ def silhouette_boundary_distance(sil, max_dist=50.0):
 
 def chamfer_map(edges, sil, max_dist=50.0):
     """D = min(DT(edges), max_dist) + min(DT(boundary of sil), max_dist), float32 (H, W)
-    in pixels (method.md §6).  edges, sil: bool (H, W); either may be None (term omitted)."""
+    in pixels (docs/method.md §6.1).  edges, sil: bool (H, W); either may be None (term omitted)."""
     out = None
     if edges is not None:
         edges = np.asarray(edges, bool)
@@ -913,7 +913,7 @@ def _shift(a, du, dv):
 
 def oriented_edges(img, segments, sigma_across=2.0, angle_tol_deg=20.0, low=1.5, high=4.0,
                    band=None, sigma_along=None, return_strength=False):
-    """Model-based oriented edges (method.md §5, thesis §5.1.2.3).
+    """Model-based oriented edges (docs/method.md §5.3, thesis §5.1.2.3).
 
     img: uint8 (H, W, 3) BGR; segments: (S, 2, 2) pixel coordinates [[u0, v0],
     [u1, v1]] of projected rim segments.  For each segment, on the pixels within

@@ -1,4 +1,4 @@
-"""Joint limits of method.md §11 (thesis Annex B.1, NASA, male 5th-95th percentile) on the model's DOFs.
+"""Joint limits of docs/method.md §11 (thesis Annex B.1, NASA, male 5th-95th percentile) on the model's DOFs.
 
 The thesis uses them to *detect* wrong results (angle flips), not to constrain the fit, and
 so does :func:`check`.  The table gives ranges of motion in degrees; we take the **95th

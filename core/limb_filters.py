@@ -1,4 +1,4 @@
-"""Particle filters for the hands, feet and head, coupled to the body fit (method.md §10,
+"""Particle filters for the hands, feet and head, coupled to the body fit (docs/method.md §10,
 thesis §8).
 
 :class:`LimbFilters` runs one :class:`core.particles.MultiTargetTracker` over the five

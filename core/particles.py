@@ -1,4 +1,4 @@
-"""Particle filters for the hands, feet and head (method.md §10, thesis §8).
+"""Particle filters for the hands, feet and head (docs/method.md §10, thesis §8).
 
 * :class:`ParticleFilter3D` - a bootstrap filter on ``state = (x, y, z, size)`` (metres;
   ``size`` is the radius of the tracked blob) plus a velocity (3,) per particle.  Each

@@ -1,6 +1,6 @@
 """Extremal contours (rims) of truncated elliptical cones, their motion, their visibility.
 
-method.md §3-4.  For a cone with frame (R, o), sizes (a, b, k, h) and a camera centre
+docs/method.md §3-4.  For a cone with frame (R, o), sizes (a, b, k, h) and a camera centre
 C, let ``c = R^T (C - o)`` (camera centre in the cone frame).  A generator line at
 angle theta is a rim when the viewing ray is tangent to the surface:
 
@@ -11,7 +11,7 @@ With r = hypot(F, G) and phi = atan2(G, F) the roots are theta = phi +- arccos(-
 two rims when r > |H| (camera outside the cone), none otherwise.  This closed form
 has no tan(theta/2) singularity at theta = pi.
 
-Sliding Jacobian (method.md §4).  Twists are *spatial* (omega; v): the velocity of a
+Sliding Jacobian (docs/method.md §4.2).  Twists are *spatial* (omega; v): the velocity of a
 world point p moving with the cone is omega x p + v.  Then ``dc = -R^T (omega x C + v)``
 and, with ``m = R dg/dc`` (world) and ``g_theta = dg/dtheta``,
 

@@ -1,4 +1,4 @@
-"""Sizing the model to the actor (method.md §4 "Sizing Jacobian", §5, §8; thesis §5.5).
+"""Sizing the model to the actor (docs/method.md §4.3, §5.4, §8.2, §8.3; thesis §5.5).
 
 Three pieces:
 
@@ -20,7 +20,7 @@ Three pieces:
 * :func:`save_body_model` / :func:`load_body_model`: the sized model (segment
   lengths + cones) as JSON, reused for every take of the same actor.
 
-Sizing Jacobian (method.md §4.4.3, re-derived).  In the cone frame the rim condition
+Sizing Jacobian (docs/method.md §4.3, thesis §4.4.3, re-derived).  In the cone frame the rim condition
 is ``g = (X - c)^T n = a b (1 + k c3) - b c1 cos(theta) - a c2 sin(theta) = 0``
 (``X . n = a b`` on the whole surface), so for mu in (a, b, k)::
 

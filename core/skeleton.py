@@ -1,6 +1,6 @@
 """The kinematic chain: 44 degrees of freedom, forward kinematics and the spatial Jacobian.
 
-Layout (method.md §1, thesis §3.5-3.6, §4.1).  Five sub-chains rooted at the pelvis
+Layout (docs/method.md §1, thesis §3.5-3.6, §4.1).  Five sub-chains rooted at the pelvis
 (trunk, two arms, two legs).  Every segment frame has its local **z axis along the
 segment**, pointing to the child joint; joint rotations are Cardan angles
 ``R = Rx(a) Ry(b) Rz(c)`` restricted to the joint's DOF (the BVH "X Y Z" order).

@@ -1,4 +1,4 @@
-"""Per-frame tracking: prediction, hierarchical fit, loss of track (method.md §5.3-5.5, §7-8).
+"""Per-frame tracking: prediction, hierarchical fit, loss of track (docs/method.md §7-8; thesis §5.3-5.5).
 
 * :func:`fit_skeleton_to_joints` sizes the chain from 3-D joint centres (init file or
   triangulated markers): segment lengths from the joints, left/right averaged.

@@ -1,6 +1,6 @@
 """Triangulation of joint markers clicked (or detected) in several calibrated views.
 
-method.md §8, thesis §5.5.2: the user marks joint centres in >= 2 views; each joint is
+docs/method.md §8.2, thesis §5.5.2: the user marks joint centres in >= 2 views; each joint is
 reconstructed by linear triangulation (DLT on the *undistorted* pixels, so the
 pinhole model holds exactly), then refined by Gauss-Newton on the reprojection error
 through the full camera model (distortion included, analytic Jacobian of

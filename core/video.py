@@ -1,4 +1,4 @@
-"""Frame streaming from a video file or an image sequence (method.md §0, step 1-2).
+"""Frame streaming from a video file or an image sequence (docs/method.md §0, steps 1-2).
 
 ``FrameSource`` gives random and sequential access to the frames of one camera's
 footage without ever holding the whole take in memory.  Frames are numpy

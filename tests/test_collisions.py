@@ -63,7 +63,7 @@ def test_closest_points_against_brute_force():
 
 
 def test_closest_points_thesis_formula_interior():
-    # non-clamped case: the (corrected) closed form of method.md §9
+    # non-clamped case: the (corrected) closed form of docs/method.md §9
     A, u = np.array([0.0, 0, 0]), np.array([1.0, 0.2, 0])
     C, v = np.array([0.3, -0.4, 0.5]), np.array([0.1, 1.0, 0.1])
     w0 = C - A
