@@ -77,6 +77,8 @@ BOTH_PYTHONS = {
     "test_pipeline_backgrounds.py", "test_rig_refine.py", "test_detector.py", "test_sizing.py", "test_trc.py",
     "test_triangulate.py",
     "test_video.py",
+    # the documentation's cross-references (plain text, a fraction of a second)
+    "test_docs.py",
     "test_fisheye_take.py::test_warp_maps_send_each_fisheye_pixel_to_its_ray_in_the_render",
     "test_working_resolution.py::test_rig_centre_and_actor_height",
     "test_working_resolution.py::test_working_cameras_scale_only_cameras_that_show_the_actor_too_tall",
