@@ -79,7 +79,7 @@ def hull_floor(z, voxel, share=0.1, feet=0.25):
 
     z : (P,) voxel-centre heights on a grid of step ``voxel``.  A few stray voxels under
     the feet -- a contact shadow carved consistently in three views -- are not the floor;
-    taking the lowest voxel put it 7 cm low on a studio take."""
+    taking the lowest voxel put it too low on a studio take (docs/benchmarks.md)."""
     z = np.asarray(z, float)
     levels, counts = np.unique(np.round((z - z.min()) / voxel).astype(int), return_counts=True)
     low = levels <= int(round(feet / voxel))          # levels count up from 0 at the bottom
@@ -365,9 +365,9 @@ def legs_to_floor(tracker, obs, pose, floor, iters=3, tol=0.005, max_change=0.25
 
     The fitted pelvis is placed by the trunk's contours; the hip joints then hang at a
     height the images do fix, whereas the knee and the hip joint's height are barely
-    observable on straight legs (chamfer scans on the 2.0 m walker were flat within
-    +-6 cm).  Standing, the soles touch the floor: each ankle joint is ``ankle_height``
-    above it.  The mean height error of the two ankles is taken off thigh and shin in
+    observable on straight legs (chamfer scans of the hip's height are flat, see
+    docs/benchmarks.md).  Standing, the soles touch the floor: each ankle joint is
+    ``ankle_height`` above it.  The mean height error of the two ankles is taken off thigh and shin in
     proportion, the model refitted, ``iters`` times or until the change is below ``tol``
     (m); the total change is clipped to ``max_change`` of the leg.  Updates the tracker's
     skeleton and body; returns (pose, total change in metres)."""
@@ -404,9 +404,9 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
     images : optional list of (H, W, 3) BGR frames (the colour sizing stage needs them).
     lengths : also refine segment lengths from the images (:func:`refine_lengths`).  Off
-        by default: on studio takes it traded thigh against shin by +-4 cm (knee position
-        barely observable from contours of straight legs), whereas the hull-scaled generic
-        proportions stayed within 3 cm.
+        by default: on studio takes it traded thigh against shin (knee position barely
+        observable from contours of straight legs) and did worse than the hull-scaled
+        generic proportions (docs/benchmarks.md).
     actor_model : optional ``(Skeleton, Body)`` of this actor, sized before (a body model
         file, :func:`core.sizing.load_body_model`): it is found, oriented and posed as it
         is -- no cone sizing, no length change (``size``, ``lengths``, ``floor_contact``
@@ -545,12 +545,11 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
     obs_frames : list of per-frame CameraObs lists; poses : their tracked poses;
     images : optional list of per-frame image lists (colour stage); prior : length prior
     per centimetre (see :func:`refine_lengths`); lengths : refine lengths at all (else
-    only the cones; :func:`auto_track_frames` passes False).  Measured on studio takes: with a weak
-    prior (0.05) the chamfer trades thigh against shin and upper arm against forearm
-    (knee / elbow positions are poorly observed by contours when the limbs are nearly
-    straight) and the lengths got worse; the default 0.3 keeps them near the hull-scaled
-    generic proportions.  Updates the tracker's skeleton and body; returns the refitted
-    poses.
+    only the cones; :func:`auto_track_frames` passes False).  With a weak prior the chamfer
+    trades thigh against shin and upper arm against forearm (knee / elbow positions are
+    poorly observed by contours when the limbs are nearly straight); the default 0.3 keeps
+    the lengths near the hull-scaled generic proportions (measured: docs/benchmarks.md).
+    Updates the tracker's skeleton and body; returns the refitted poses.
     """
     if lengths:
         _, _, poses = refine_lengths(tracker, obs_frames, poses, iters=length_iters, prior=prior)

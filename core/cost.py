@@ -20,7 +20,7 @@ For a pose displacement ``x`` (44,) the residual vector stacks, over cameras c:
 evaluation but treated as constant for the derivative (it is piecewise constant).  Each
 camera's terms are normalised by its sample count so that cameras weigh the same
 whatever the actor's size in them.  Default weights were chosen by measurement on the
-studio takes (see README); the thesis leaves them open.
+studio takes (see docs/benchmarks.md); the thesis leaves them open.
 """
 from dataclasses import dataclass, field
 
@@ -43,8 +43,8 @@ class CostConfig:
     contour_cap: float = 120.0    #: px: same for silhouette-boundary points
     contour_robust_px: float = 25.0  #: Cauchy scale for silhouette-boundary distances (px)
     #: model samples clearly outside the silhouette: their distance to it.  Rescues a limb
-    #: left hanging where the actor is not (kick with another actor and rig: 121 -> 19 mm);
-    #: costs a little where the silhouettes have holes (studio walk 15 -> 20 mm)
+    #: left hanging where the actor is not; costs a little where the silhouettes have holes
+    #: (both measured: docs/benchmarks.md, "Figures formerly in code comments")
     w_outside: float = 0.5
     outside_robust_px: float = 30.0
     #: px: outside distances up to this are not penalised (a rim on the silhouette boundary

@@ -52,7 +52,7 @@ pixels from the thresholded foreground.  GrabCut runs only inside the bounding
 box of the foreground plus ``margin`` px, at half resolution when that box has
 more than ``half_res_above`` pixels (the result is upsampled and the full-
 resolution sure labels re-imposed).  One grabCut iteration by default (more
-barely changed the result on synthetic tests and cost 3-4 ms each).  GrabCut
+barely changed the result and cost time: docs/benchmarks.md).  GrabCut
 fits its own colour GMMs for actor / background and decides the probable pixels
 with a contrast-sensitive smoothness term.  Finally morphological clean-up:
 opening 3x3, keep connected components of at least ``min_area`` pixels (default
@@ -433,7 +433,7 @@ def _grabcut(crop, mask, scale, iterations):
     # grabCut seeds its colour models with k-means++ drawn from OpenCV's RNG, which is
     # per thread and advances with every call: without a fixed seed the same image gave
     # another silhouette on its second call, or in another worker thread, and a take
-    # tracked differently from run to run (the automatic start's arms take: 17-25 mm)
+    # tracked differently from run to run (by how much: docs/benchmarks.md)
     cv2.setRNGSeed(GRABCUT_SEED)
     cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
     res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
@@ -660,7 +660,7 @@ def _nms_hysteresis(s, theta_g, lo, hi, mask=None):
     fed with a synthetic gradient (s cos theta_g, s sin theta_g) scaled to int16:
     Canny's NMS only uses the gradient axis and the magnitudes, so the sign
     ambiguity of the tensor's eigenvector does not matter.  (Same output as a
-    numpy 4-sector NMS + connected-component hysteresis, 2-3x faster.)"""
+    numpy 4-sector NMS + connected-component hysteresis, and faster: docs/benchmarks.md.)"""
     smax = float(s.max()) if s.size else 0.0
     S = min(256.0, 32000.0 / max(smax, 1e-6))
     dx = (s * np.cos(theta_g) * S).astype(np.int16)

@@ -92,8 +92,8 @@ def background_models(plates, sources, frames, n_median=15):
         return bg
 
     # one camera per thread: the EM is numpy on large arrays, which releases the GIL
-    # (with the EM's per-channel differences, 4 cameras at 800x600 plates of 5 frames:
-    # 14.6 -> 5.0 s on 2 cores, bit for bit the same models)
+    # (with the EM's per-channel differences; the models are the same bit for bit, the
+    # time saved is in docs/benchmarks.md)
     workers = max(1, min(len(sources), os.cpu_count() or 1))
     if workers == 1:
         return [one(ci) for ci in range(len(sources))]
@@ -114,9 +114,8 @@ NO_PLATE_HINT = ("no background plate was given, and where the actor stays still
 def start_warning(frame, res, plates, segmenter=False):
     """The warning a take deserves when its first frame (``res``, a tracker FrameResult)
     is flagged lost, or None.  Without plates the likely cause is named: where the actor
-    stays still in the frames the background was learnt from, he is background (measured:
-    the 40-frame long-armed walk, 4 cameras, tracks at 27.5 mm with its plates and loses
-    every frame without them)."""
+    stays still in the frames the background was learnt from, he is background (measured
+    on a studio walk with and without its plates: docs/benchmarks.md)."""
     if not res.lost:
         return None
     text = (f"frame {frame}: the first pose is flagged lost (median residual {res.residual_px:.1f} px, "
@@ -255,8 +254,8 @@ def model_priors(skel, body, pose, cameras):
 #: pixel_scale; :func:`pixel_scale`)
 TUNED_ACTOR_PX = (230.0, 410.0)
 #: default working resolution (:func:`working_rig`): 0 = track at full resolution.  With
-#: the tolerances scaled, full resolution is the more accurate (native 1600x1200 kick:
-#: 7.2 mm at 2.0 s per frame; resized so that the actor is 400 px tall: 11.2 mm at 1.3 s)
+#: the tolerances scaled, full resolution is the more accurate and resizing the faster
+#: (docs/benchmarks.md, 2026-12-12, "Other resolutions")
 WORK_ACTOR_PX = 0
 ACTOR_HEIGHT_M = 1.75
 
@@ -294,9 +293,9 @@ def actor_heights_px(cameras, height_m=ACTOR_HEIGHT_M):
 def pixel_scale(cameras, tuned=TUNED_ACTOR_PX):
     """Factor for the tracker's pixel tolerances (``TrackerConfig.pixel_scale``): the
     actor's median projected height over the cameras (:func:`actor_heights_px`) over the
-    top of ``tuned`` when he is taller, else 1.  At 1600x1200 (actor about 710 px) the
-    unscaled thresholds flagged every frame of the kick lost, and the recovery that then
-    ran on every frame made it 3.0 s per frame instead of 2.0.  Smaller actors keep the
+    top of ``tuned`` when he is taller, else 1.  Unscaled, the thresholds flag a large
+    actor's frames lost, and the recovery then runs on every frame (measured at 1600x1200:
+    docs/benchmarks.md, 2026-12-12, "Other resolutions").  Smaller actors keep the
     tolerances (never measured below the tuned range: edge noise does not shrink with
     the image)."""
     h = [v for v in actor_heights_px(cameras) if v is not None]

@@ -158,8 +158,8 @@ def rig_agreement(cameras, silhouettes, region, voxel=0.015, search_px=24, close
 
 
 #: a shift that gains less agreement (IoU) than this is not evidence that the rig is off:
-#: the optimum is flat (a view whose others' hull is much fatter than the body; measured on
-#: studio takes with an exact calibration: gains up to 0.008 on background-model silhouettes)
+#: the optimum is flat (a view whose others' hull is much fatter than the body); set above
+#: the gains that studio takes with an exact calibration show (docs/benchmarks.md)
 MIN_GAIN = 0.015
 #: once the rig is found off, a camera keeps moving while its shift gains this much
 REFINE_GAIN = 0.002

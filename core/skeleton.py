@@ -196,8 +196,7 @@ def generic_lengths(height=1.75):
     arm follows Winter's table (upper arm 0.186 H, forearm 0.146 H, hand 0.108 H: shoulder
     at 0.818 H, elbow 0.630 H, wrist 0.485 H).  The skull base is at 0.9 H and the head
     0.1 H long, so the standing height (core.body.stature) is ``height`` (the head was
-    0.19 m once: the model stood 0.9% taller than asked, its crown 1.5 cm above the
-    visual hull's).
+    0.19 m once, and the model stood taller than asked: docs/benchmarks.md, 2026-12-17).
     """
     s = height / 1.75
     L = dict(

@@ -202,8 +202,8 @@ class TrackerConfig:
     #: kept when it explains the images better (coverage + near fraction).  The forward /
     #: backward swing of an arm projects alike in cameras in front of and behind the
     #: actor, and an elbow bent backwards follows a forearm bent forwards in side views:
-    #: both are local minima the fit does not leave (2.0 m walker from its joints:
-    #: 50 -> 17 mm, wrists 150 -> 22 mm).  Empty: off.
+    #: both are local minima the fit does not leave (what this gains on the tall walker:
+    #: docs/benchmarks.md, "Figures formerly in code comments").  Empty: off.
     limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     flip_min_deg: float = 2.0
     flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
@@ -211,7 +211,7 @@ class TrackerConfig:
     #: bounds (an elbow bends one way only) is tried nearly straight instead, at a quarter
     #: of its angle, when it is bent by more than ``relax_min_deg`` (degrees; 0: never): a
     #: forearm lost from the silhouettes folds into the trunk, where they cannot tell
-    #: (short-sleeved actor from its joints: 32 -> 25 mm).  Empty: off.
+    #: (what this gains on the short-sleeved actor: docs/benchmarks.md).  Empty: off.
     relax_dofs: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     relax_min_deg: float = 30.0
     #: frames in a row still lost after the hierarchical recovery before the tracker
@@ -510,7 +510,7 @@ class Tracker:
 
     def _result(self, obs, pose, its):
         med, frac, cov, ev = self.evaluate(obs, pose)
-        # from the same evaluation: about 0.1 ms per call (4 cameras, 17 cones)
+        # from the same evaluation, cheap enough for every call (its cost: docs/benchmarks.md)
         joint_conf, cone_conf = frame_confidence(ev, self.body, self.cfg.near_px * self.cfg.px)
         depth = 0.0
         if self.collisions is not None:
