@@ -1,4 +1,4 @@
-"""Image features for the tracker (method.md §5, §6): silhouettes, colour edges,
+"""Image features for the tracker (docs/method.md §5, §6): silhouettes, colour edges,
 chamfer maps, bilinear reads, model-based oriented edges.
 
 Conventions: images are uint8 ``(H, W, 3)`` **BGR**; pixel coordinates ``(u, v)``
@@ -52,7 +52,7 @@ pixels from the thresholded foreground.  GrabCut runs only inside the bounding
 box of the foreground plus ``margin`` px, at half resolution when that box has
 more than ``half_res_above`` pixels (the result is upsampled and the full-
 resolution sure labels re-imposed).  One grabCut iteration by default (more
-barely changed the result on synthetic tests and cost 3-4 ms each).  GrabCut
+barely changed the result and cost time: docs/benchmarks.md).  GrabCut
 fits its own colour GMMs for actor / background and decides the probable pixels
 with a contrast-sensitive smoothness term.  Finally morphological clean-up:
 opening 3x3, keep connected components of at least ``min_area`` pixels (default
@@ -433,7 +433,7 @@ def _grabcut(crop, mask, scale, iterations):
     # grabCut seeds its colour models with k-means++ drawn from OpenCV's RNG, which is
     # per thread and advances with every call: without a fixed seed the same image gave
     # another silhouette on its second call, or in another worker thread, and a take
-    # tracked differently from run to run (the automatic start's arms take: 17-25 mm)
+    # tracked differently from run to run (by how much: docs/benchmarks.md)
     cv2.setRNGSeed(GRABCUT_SEED)
     cv2.grabCut(crop_s, mask_s, None, bgm, fgm, int(iterations), cv2.GC_INIT_WITH_MASK)
     res_s = ((mask_s == cv2.GC_FGD) | (mask_s == cv2.GC_PR_FGD)).astype(np.uint8) * 255
@@ -660,7 +660,7 @@ def _nms_hysteresis(s, theta_g, lo, hi, mask=None):
     fed with a synthetic gradient (s cos theta_g, s sin theta_g) scaled to int16:
     Canny's NMS only uses the gradient axis and the magnitudes, so the sign
     ambiguity of the tensor's eigenvector does not matter.  (Same output as a
-    numpy 4-sector NMS + connected-component hysteresis, 2-3x faster.)"""
+    numpy 4-sector NMS + connected-component hysteresis, and faster: docs/benchmarks.md.)"""
     smax = float(s.max()) if s.size else 0.0
     S = min(256.0, 32000.0 / max(smax, 1e-6))
     dx = (s * np.cos(theta_g) * S).astype(np.int16)
@@ -743,7 +743,7 @@ def silhouette_boundary_distance(sil, max_dist=50.0):
 
 def chamfer_map(edges, sil, max_dist=50.0):
     """D = min(DT(edges), max_dist) + min(DT(boundary of sil), max_dist), float32 (H, W)
-    in pixels (method.md §6).  edges, sil: bool (H, W); either may be None (term omitted)."""
+    in pixels (docs/method.md §6.1).  edges, sil: bool (H, W); either may be None (term omitted)."""
     out = None
     if edges is not None:
         edges = np.asarray(edges, bool)
@@ -913,7 +913,7 @@ def _shift(a, du, dv):
 
 def oriented_edges(img, segments, sigma_across=2.0, angle_tol_deg=20.0, low=1.5, high=4.0,
                    band=None, sigma_along=None, return_strength=False):
-    """Model-based oriented edges (method.md §5, thesis §5.1.2.3).
+    """Model-based oriented edges (docs/method.md §5.3, thesis §5.1.2.3).
 
     img: uint8 (H, W, 3) BGR; segments: (S, 2, 2) pixel coordinates [[u0, v0],
     [u1, v1]] of projected rim segments.  For each segment, on the pixels within

@@ -1,6 +1,6 @@
 """The kinematic chain: 44 degrees of freedom, forward kinematics and the spatial Jacobian.
 
-Layout (method.md §1, thesis §3.5-3.6, §4.1).  Five sub-chains rooted at the pelvis
+Layout (docs/method.md §1, thesis §3.5-3.6, §4.1).  Five sub-chains rooted at the pelvis
 (trunk, two arms, two legs).  Every segment frame has its local **z axis along the
 segment**, pointing to the child joint; joint rotations are Cardan angles
 ``R = Rx(a) Ry(b) Rz(c)`` restricted to the joint's DOF (the BVH "X Y Z" order).
@@ -196,8 +196,7 @@ def generic_lengths(height=1.75):
     arm follows Winter's table (upper arm 0.186 H, forearm 0.146 H, hand 0.108 H: shoulder
     at 0.818 H, elbow 0.630 H, wrist 0.485 H).  The skull base is at 0.9 H and the head
     0.1 H long, so the standing height (core.body.stature) is ``height`` (the head was
-    0.19 m once: the model stood 0.9% taller than asked, its crown 1.5 cm above the
-    visual hull's).
+    0.19 m once, and the model stood taller than asked: docs/benchmarks.md, 2026-12-17).
     """
     s = height / 1.75
     L = dict(
