@@ -25,7 +25,8 @@ from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
 from .rims import body_mask
 from .sizing import save_body_model
-from .tracker import Tracker, TrackerConfig, fit_pose_to_joints, fit_skeleton_to_joints, length_mismatch
+from .joint_fit import fit_pose_to_joints, fit_skeleton_to_joints, length_mismatch
+from .tracker import Tracker, TrackerConfig
 from .trc import write_trc
 
 

@@ -51,6 +51,7 @@ from .cost import visible_rim_samples
 from .errors import MocapInputError
 from .features import bilinear
 from .fileio import atomic_write_text, read_json
+from .joint_fit import fit_pose_to_joints, fit_skeleton_to_joints
 
 # ============================================================================ skeleton from joints
 
@@ -106,14 +107,13 @@ def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, pr
     joint_frames : list of F dicts joint name -> (3,) metres (triangulated markers or
         any 3-D joint estimate; the joints of ``skeleton.JOINT_SEGMENT`` are used, each
         frame must hold the same names).
-    skel0 : starting skeleton (default: core.tracker.fit_skeleton_to_joints on frame 0).
+    skel0 : starting skeleton (default: core.joint_fit.fit_skeleton_to_joints on frame 0).
 
     Levenberg-Marquardt over ``[lengths (9), x_1 (44), ..., x_F (44)]``: analytic pose
     Jacobian (chain), central-difference length Jacobian (cheap: 23 segments); weak
     priors keep joint angles and unmeasured lengths put.  Left and right share their
     lengths (symmetric).  Returns (Skeleton, list of Pose, rms metres).
     """
-    from .tracker import fit_pose_to_joints, fit_skeleton_to_joints
     if not joint_frames:
         raise MocapInputError("fit_skeleton_multi: no joint frames")
     names = [n for n in joint_frames[0] if n in sk.JOINT_SEGMENT]

@@ -1,0 +1,125 @@
+"""The kinematic chain fitted to 3-D joint centres: segment lengths from the joints, and
+the 44 DOF of a pose.
+
+* :func:`fit_skeleton_to_joints` sizes the chain from 3-D joint centres (init file or
+  triangulated markers): segment lengths from the joints, left/right averaged.
+* :func:`fit_pose_to_joints` fits the 44 DOF to 3-D joints by LM on the joint
+  positions (same chain Jacobian).
+
+Used by the tracker's start from joints (core.pipeline), the joint-based sizing
+(core.sizing.fit_skeleton_multi) and the Blender operators; no images involved.  They
+were defined in ``core.tracker`` first, which still imports them (``from .tracker import
+fit_pose_to_joints`` keeps working).
+"""
+import numpy as np
+
+from . import skeleton as sk
+from .joints import REQUIRED_INIT_JOINTS
+
+
+def _mean_len(J, a, b):
+    ds = [np.linalg.norm(np.asarray(J[x]) - np.asarray(J[y])) for x, y in zip(a, b)
+          if x in J and y in J]
+    return float(np.mean(ds)) if ds else None
+
+
+def fit_skeleton_to_joints(joints, height=None):
+    """Segment lengths from 3-D joint centres (dict name -> (3,), metres).
+
+    Lengths that the joints do not determine (head, hands, feet) scale with the
+    measured ones relative to the generic adult.  Returns a :class:`skeleton.Skeleton`.
+    """
+    missing = [n for n in REQUIRED_INIT_JOINTS if n not in joints]
+    if missing:
+        raise ValueError("init joints lack " + ", ".join(missing))
+    g = sk.generic_lengths()
+    L = {}
+    L["thigh"] = _mean_len(joints, ["l_hip", "r_hip"], ["l_knee", "r_knee"])
+    L["shin"] = _mean_len(joints, ["l_knee", "r_knee"], ["l_ankle", "r_ankle"])
+    L["upper_arm"] = _mean_len(joints, ["l_shoulder", "r_shoulder"], ["l_elbow", "r_elbow"])
+    L["forearm"] = _mean_len(joints, ["l_elbow", "r_elbow"], ["l_wrist", "r_wrist"])
+    L["hip_width"] = _mean_len(joints, ["l_hip"], ["r_hip"])
+    L["shoulder_width"] = _mean_len(joints, ["l_shoulder"], ["r_shoulder"])
+    L = {k: v for k, v in L.items() if v is not None}
+    hips = (np.asarray(joints["l_hip"]) + np.asarray(joints["r_hip"])) / 2
+    shoulders = (np.asarray(joints["l_shoulder"]) + np.asarray(joints["r_shoulder"])) / 2
+    up = shoulders - hips
+    trunk_len = np.linalg.norm(up)
+    up /= trunk_len
+    if "vc7" in joints:
+        vc7 = np.asarray(joints["vc7"])
+        spine = float((vc7 - hips) @ up)
+        L["clavicle_drop"] = max(0.0, spine - trunk_len)
+    else:
+        spine = trunk_len + g["clavicle_drop"] * trunk_len / (g["abdomen_offset"] + g["abdomen"] + g["thorax"] - g["clavicle_drop"])
+        L["clavicle_drop"] = spine - trunk_len
+    gs = g["abdomen_offset"] + g["abdomen"] + g["thorax"]
+    for k in ("abdomen_offset", "abdomen", "thorax"):
+        L[k] = g[k] * spine / gs
+    if "vc7" in joints and "skullbase" in joints:
+        L["neck"] = float(np.linalg.norm(np.asarray(joints["skullbase"]) - np.asarray(joints["vc7"])))
+    # overall scale for what the joints do not measure
+    ref = (g["thigh"] + g["shin"] + gs)
+    s = (L.get("thigh", g["thigh"]) + L.get("shin", g["shin"]) + spine) / ref
+    for k in ("head", "hand", "foot", "foot_drop", "ankle_height", "clavicle_inset", "neck"):
+        L.setdefault(k, g[k] * s)
+    return sk.Skeleton.from_lengths(L)
+
+
+#: segments whose length a set of joint centres measures directly
+MEASURED_LENGTHS = ("thigh", "shin", "upper_arm", "forearm", "hip_width", "shoulder_width")
+
+
+def length_mismatch(skel, joints):
+    """Median relative difference between ``skel``'s lengths and those the joint centres
+    measure (:data:`MEASURED_LENGTHS`, of :func:`fit_skeleton_to_joints`): about 0.03 for
+    joints marked on the actor the skeleton was sized on, 0.15 for another build."""
+    fitted = fit_skeleton_to_joints(joints).lengths
+    d = [abs(fitted[k] / skel.lengths[k] - 1.0) for k in MEASURED_LENGTHS if skel.lengths.get(k, 0) > 0]
+    return float(np.median(d)) if d else 0.0
+
+
+def root_from_joints(joints):
+    """Root (R, t) from hips and shoulders: x to the actor's right, z up the trunk."""
+    lh, rh = np.asarray(joints["l_hip"], float), np.asarray(joints["r_hip"], float)
+    ls, rs = np.asarray(joints["l_shoulder"], float), np.asarray(joints["r_shoulder"], float)
+    t = (lh + rh) / 2
+    x = (rh - lh) + (rs - ls)
+    z = (ls + rs) / 2 - t
+    return sk.frame_from_zx(z, x), t
+
+
+def fit_pose_to_joints(skel, joints, pose0=None, iters=30, prior=1e-3):
+    """LM fit of the 44 DOF to 3-D joints (dict name -> (3,)).  Returns (Pose, rms metres)."""
+    names = [n for n in joints if n in sk.JOINT_SEGMENT]
+    target = np.array([joints[n] for n in names], float)
+    segs = np.array([sk.JOINT_SEGMENT[n] for n in names])
+    if pose0 is None:
+        R, t = root_from_joints(joints)
+        pose0 = sk.Pose(R, t, np.zeros(sk.N_ANGLES))
+        # start the arms hanging half way out (A-pose) so the fit picks the right branch
+    pose = pose0.copy()
+    for _ in range(3):
+        x = np.zeros(sk.N_DOF)
+        lam = 1e-3
+        for _ in range(iters):
+            kin = sk.forward_kinematics(skel, pose, x)
+            P = kin.o[segs]
+            r = np.concatenate([(P - target).ravel(), prior * x[6:]])
+            Jp = kin.point_jacobian(P, segs).reshape(-1, sk.N_DOF)
+            J = np.vstack([Jp, np.hstack([np.zeros((sk.N_ANGLES, 6)), prior * np.eye(sk.N_ANGLES)])])
+            A = J.T @ J
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), -J.T @ r)
+            kin2 = sk.forward_kinematics(skel, pose, x + step)
+            r2 = np.concatenate([(kin2.o[segs] - target).ravel(), prior * (x + step)[6:]])
+            if r2 @ r2 < r @ r:
+                x = x + step
+                lam /= 3
+            else:
+                lam *= 5
+            if np.abs(step).max() < 1e-7:
+                break
+        pose = pose.apply(x)
+    kin = sk.forward_kinematics(skel, pose)
+    rms = float(np.sqrt(np.mean(np.sum((kin.o[segs] - target) ** 2, axis=1))))
+    return pose, rms
