@@ -1,15 +1,15 @@
 """Automatic initialisation of a take: find, orient, pose and size the actor from the
 silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.md §8).
 
-1. **Visual hull** (:func:`visual_hull`): a voxel grid over the volume seen by >= 3
+1. **Visual hull** (``core.visual_hull``): a voxel grid over the volume seen by >= 3
    cameras (2 when only 2 have a silhouette), carved by the silhouettes (coarse 8 cm grid on dilated silhouettes, then
    a 3 cm grid around what survived; largest connected component).  Gives the floor
-   (lowest voxel), the stature (hull height) and the root position (centroid of the
+   (``hull_floor``), the stature (hull height) and the root position (centroid of the
    voxels at hip height).  World is Z up (the calibration convention).
-2. **Orientation search**: a generic model (core.skeleton.Skeleton.generic scaled to
+2. **Orientation search** (``core.orientation``): a generic model (core.skeleton.Skeleton.generic scaled to
    the hull height, core.body.make_body) in an A-pose (arms 40 deg out, legs 3.5 deg
    apart) is placed at the root estimate for ``n_yaws`` yaws; each is fitted with the
-   root, then the first level of the hierarchy free (core.tracker.HIERARCHY); the best
+   root, then the first level of the hierarchy free (core.hierarchy.HIERARCHY); the best
    ``keep`` are fitted through the whole hierarchy and the best score wins.  Score =
    fraction of the silhouette outline explained by the model (coverage) + fraction of
    visible model samples near an image contour.
@@ -24,7 +24,8 @@ silhouettes of the first frame, with no manual marks (thesis §5.4-5.5, method.m
 
 :func:`auto_track_frames` is :func:`core.pipeline.track_frames` with this
 initialisation instead of joint centres (same yield contract).
-:func:`reinitialise` recovers a lost track with the same machinery.
+``core.orientation.reinitialise`` recovers a lost track with the same machinery (the visual
+hull and the orientation search; ``Tracker.reinitialise`` calls it).
 """
 import dataclasses
 import time
@@ -36,141 +37,19 @@ from . import body as bd
 from . import skeleton as sk
 from .cost import ChamferCost, bounds_excess
 from .errors import MocapInputError
+from .hierarchy import ALL, HIERARCHY
+from .orientation import _hier_fit, heading, orientation_search, score_fit
+from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, _closing, background_models, learnt_from_take, observe,
+                       segmenter_on, track_frames, with_pixel_scale, working_rig)
 from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, size_body
-from .tracker import ALL, HIERARCHY, LEVEL1, ROOT_ONLY, Tracker, TrackerConfig
-
-#: A-pose joint angles (radians) of the generic start
-A_POSE = {"l_upper_arm.y": -0.7, "r_upper_arm.y": 0.7, "l_thigh.y": -0.06, "r_thigh.y": 0.06,
-          "l_forearm.x": 0.1, "r_forearm.x": 0.1}
+from .tracker import Tracker, TrackerConfig
+from .visual_hull import visual_hull
 
 MIN_COVERAGE = 0.55          #: refuse below this fraction of the outline explained
 MAX_RESIDUAL_PX = 8.0        #: refuse above this median model -> image distance
 
 
-# ============================================================================ visual hull
-
-def _carve(cameras, sils, pts, min_views=2, misses=1):
-    """Keep points (P, 3) seen by >= ``min_views`` cameras and inside the silhouette of
-    all of them but at most ``misses`` (silhouettes lose dark hair, shoes and hands in
-    some views; a strict intersection would carve them away).  ``misses`` only applies
-    to points seen by >= 3 cameras.  Returns (P,) bool."""
-    inside = np.zeros(len(pts), int)
-    views = np.zeros(len(pts), int)
-    for cam, sil in zip(cameras, sils):
-        if sil is None:
-            continue
-        H, W = sil.shape
-        front = cam.to_camera(pts)[:, 2] > 0.1
-        uv = np.full((len(pts), 2), -1.0)
-        uv[front] = cam.project(pts[front])
-        u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
-        inimg = front & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        views += inimg
-        ok = np.zeros(len(pts), bool)
-        ok[inimg] = sil[v[inimg], u[inimg]]
-        inside += ok
-    allowed = np.where(views >= 3, misses, 0)
-    return (views >= min_views) & (inside >= views - allowed)
-
-
-def hull_floor(z, voxel, share=0.1, feet=0.25):
-    """Height (m) of the bottom face of the lowest voxel layer that holds at least ``share``
-    of the largest layer within ``feet`` metres of the bottom (the feet's cross-section).
-
-    z : (P,) voxel-centre heights on a grid of step ``voxel``.  A few stray voxels under
-    the feet -- a contact shadow carved consistently in three views -- are not the floor;
-    taking the lowest voxel put it 7 cm low on a studio take."""
-    z = np.asarray(z, float)
-    levels, counts = np.unique(np.round((z - z.min()) / voxel).astype(int), return_counts=True)
-    low = levels <= int(round(feet / voxel))          # levels count up from 0 at the bottom
-    first = levels[np.nonzero(counts >= share * counts[low].max())[0][0]]
-    return float(z.min() + first * voxel - voxel / 2)
-
-
-def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=None):
-    """Coarse visual hull of the actor.
-
-    cameras : list of Camera; sils : list of (H, W) bool silhouettes (None = no view).
-    z_range : (zmin, zmax) metres; default (-0.3, highest camera + 0.5).
-    floor_z : the floor's height if known.  Default (open choice): z = 0 when the hull's
-        lowest voxel layer holding a tenth of the feet's cross-section lies within
-        [-0.05, 0.25] m (calibration boards put the world origin on the floor; the shoes
-        are often missing from silhouettes), else that layer.
-    Returns dict with ``points`` (P, 3) fine voxel centres, ``voxel`` (m), ``floor``,
-    ``top``, ``height`` (m), ``centroid`` (3,), ``root_xy`` (2,), ``axes`` (2, 2)
-    horizontal principal directions (major first).  Raises MocapInputError when fewer
-    than 2 cameras have a silhouette or nothing survives the carving.
-    """
-    import cv2
-    from scipy import ndimage
-    have = [c.name for c, s in zip(cameras, sils) if s is not None and s.any()]
-    if len(have) < 2:
-        raise MocapInputError(f"automatic initialisation: the actor's silhouette is found in "
-                              f"{len(have)} camera(s) ({', '.join(have) or 'none'}); need at least 2")
-    sils = [s if (s is not None and s.any()) else None for s in sils]
-    C = np.array([c.center for c in cameras])
-    lo, hi = C[:, :2].min(0), C[:, :2].max(0)
-    if z_range is None:
-        z_range = (-0.3, float(C[:, 2].max()) + 0.5)
-
-    def grid(lo3, hi3, step):
-        axes = [np.arange(lo3[i] + step / 2, hi3[i], step) for i in range(3)]
-        g = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
-        return g, axes
-
-    dil = lambda s, r: None if s is None else cv2.dilate(s.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)  # noqa: E731
-    g, _ = grid(np.r_[lo, z_range[0]], np.r_[hi, z_range[1]], coarse)
-    # seen by >= 3 cameras when there are: two facing cameras alone leave long phantoms
-    mv = min(3, len(have))
-    k = _carve(cameras, [dil(s, 6) for s in sils], g.reshape(-1, 3), min_views=mv).reshape(g.shape[:3])
-    lab, n = ndimage.label(k)
-    if n == 0:
-        raise MocapInputError("automatic initialisation: the silhouettes do not intersect in 3-D "
-                              "(visual hull empty): check the calibration and the background plates")
-    sizes = ndimage.sum(k, lab, index=np.arange(1, n + 1))
-    sel = g[lab == (1 + int(np.argmax(sizes)))]
-    lo3, hi3 = sel.min(0) - coarse, sel.max(0) + coarse
-    g, axes = grid(lo3, hi3, fine)
-    shape = g.shape[:3]
-    k = _carve(cameras, [dil(s, 1) for s in sils], g.reshape(-1, 3), min_views=mv).reshape(shape)
-    lab, n = ndimage.label(k)
-    if n == 0:
-        raise MocapInputError("automatic initialisation: the visual hull is empty at 3 cm resolution")
-    sizes = ndimage.sum(k, lab, index=np.arange(1, n + 1))
-    big = lab == (1 + int(np.argmax(sizes)))
-    P = g[big]
-    floor, top = hull_floor(P[:, 2], fine), float(P[:, 2].max() + fine / 2)
-    if floor_z is not None:
-        floor = float(floor_z)
-    elif -0.05 <= floor <= 0.25:
-        floor = 0.0          # shoes are often lost in the silhouettes: the world floor z = 0
-    height = top - floor
-    band = np.abs(P[:, 2] - (floor + 0.52 * height)) < 0.1 * height
-    root_xy = (P[band] if band.sum() > 5 else P)[:, :2].mean(0)
-    Q = P[:, :2] - P[:, :2].mean(0)
-    w, V = np.linalg.eigh(Q.T @ Q / max(len(Q), 1))
-    return {"points": P, "voxel": fine, "floor": floor, "top": top, "height": height,
-            "centroid": P.mean(0), "root_xy": root_xy, "axes": V[:, ::-1].T,
-            "n_voxels": int(len(P))}
-
-
 # ============================================================================ model and poses
-
-def a_pose(skel, root_xy, floor, yaw):
-    """Generic A-pose standing on ``floor`` at ``root_xy``, facing ``yaw`` (0 = +y)."""
-    L = skel.lengths
-    z = floor + L["thigh"] + L["shin"] + L["ankle_height"]
-    p = sk.Pose.rest(root_t=(root_xy[0], root_xy[1], z), yaw=yaw)
-    for n, v in A_POSE.items():
-        p.angles[sk.DOF[n] - sk.N_ROOT] = v
-    return p
-
-
-def heading(pose):
-    """Yaw (radians, 0 = facing +y, counter-clockwise about z) of a pose's pelvis."""
-    f = pose.root_R[:, 1]
-    return float(np.arctan2(-f[0], f[1]))
-
 
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
@@ -181,38 +60,6 @@ def joint_limit_excess(pose):
     bounds (``core.cost.SOFT_BOUNDS_DEG``); 0 for an anatomically plausible pose."""
     over, under = bounds_excess(pose.angles)
     return float(np.sum(over + under))
-
-
-def score_fit(tracker, obs, pose):
-    """(score, median residual px, near fraction, coverage): score = coverage + near fraction."""
-    med, frac, cov, _ = tracker.evaluate(obs, pose)
-    return cov + frac, med, frac, cov
-
-
-def _hier_fit(tracker, obs, pose, levels, iters):
-    for free in levels:
-        pose, _ = tracker.fit(obs, pose, free=free, iters=iters, prior_pose=pose)
-    return pose
-
-
-def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None):
-    """Fit the model at each yaw (root, then first hierarchy level), then the ``keep``
-    best through the whole hierarchy.  Returns list of (score, med, frac, cov, yaw, pose),
-    best first (the first ``keep`` entries are the fully fitted ones)."""
-    cand = []
-    for yaw in yaws:
-        p = a_pose(tracker.skel, root_xy, floor, yaw)
-        if start_angles is not None:
-            p.angles = np.array(start_angles, float)
-        p = _hier_fit(tracker, obs, p, (ROOT_ONLY, LEVEL1), iters)
-        cand.append(score_fit(tracker, obs, p) + (float(yaw), p))
-    cand.sort(key=lambda c: -c[0])
-    full = []
-    for c in cand[:keep]:
-        p = _hier_fit(tracker, obs, c[-1], HIERARCHY[1:], iters)
-        full.append(score_fit(tracker, obs, p) + (c[4], p))
-    full.sort(key=lambda c: -c[0])
-    return full + cand[keep:]
 
 
 # ============================================================================ lengths from images
@@ -513,31 +360,6 @@ def describe_start(rep):
     return text, confident
 
 
-def reinitialise(tracker, obs, last_good_pose, yaw_offsets_deg=(0, 45, -45, 90, -90, 180), keep=2,
-                 try_generic=True):
-    """Recover a lost track: root re-found from the visual hull (else the last good
-    root), yaw searched around the last good heading, joint angles started from the last
-    good pose and (``try_generic``) from the generic A-pose, hierarchical fit.  Returns the best Pose
-    (the tracker's sizes are kept; its history is reset to that pose)."""
-    try:
-        hull = visual_hull([ob.cam for ob in obs], [ob.sil for ob in obs])
-        root_xy = hull["root_xy"]
-    except MocapInputError:
-        root_xy = last_good_pose.root_t[:2]
-    yaw0 = heading(last_good_pose)
-    yaws = yaw0 + np.radians(np.asarray(yaw_offsets_deg, float))
-    floor = last_good_pose.root_t[2] - (tracker.skel.lengths["thigh"] + tracker.skel.lengths["shin"]
-                                        + tracker.skel.lengths["ankle_height"])
-    best = None
-    for start in (last_good_pose.angles, None) if try_generic else (last_good_pose.angles,):
-        res = orientation_search(tracker, obs, root_xy, floor, yaws, keep=keep,
-                                 iters=tracker.cfg.init_iter, start_angles=start)
-        if best is None or res[0][0] > best[0]:
-            best = res[0]
-    tracker.history = [best[-1]]
-    return best[-1]
-
-
 def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=0.3, lengths=True):
     """Refine segment lengths and cone sizes over several tracked frames (where limbs bend,
     joint positions become observable), alternating with pose fits (thesis §5.5.4).
@@ -583,8 +405,6 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     ``refine_rig``: the rig checked (and refined) on the start's pose before the take is
     tracked (``core.pipeline.check_rig``; the start itself was found on the rig as given).
     """
-    from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, _closing, background_models, learnt_from_take, observe,
-                           segmenter_on, track_frames, with_pixel_scale, working_rig)
     work_actor_px = WORK_ACTOR_PX if work_actor_px is None else work_actor_px
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
     cfg = with_pixel_scale(config, cameras)

@@ -19,8 +19,10 @@ from scipy.spatial import cKDTree
 from . import skeleton as sk
 from .confidence import frame_confidence
 from .cost import ChamferCost, CostConfig, levenberg_marquardt, soft_bounds
+from .hierarchy import ALL, HIERARCHY
 from .joint_fit import (MEASURED_LENGTHS, fit_pose_to_joints, fit_skeleton_to_joints,  # noqa: F401
                         length_mismatch, root_from_joints)
+from .orientation import reinitialise
 from .sizing import silhouette_width_sizing
 
 
@@ -44,24 +46,6 @@ def contour_coverage(obs, ev, tol_px):
         d, _ = cKDTree(Q).query(Y, distance_upper_bound=tol_px)
         hit += int(np.isfinite(d).sum())
     return hit / tot if tot else 1.0
-
-
-# DOF groups for the hierarchical initialisation
-def _dof_mask(segments):
-    m = np.zeros(sk.N_DOF, bool)
-    for k, (s, _) in enumerate(sk.ANGLE_DOFS):
-        if sk.SEGMENT_NAMES[s] in segments:
-            m[sk.N_ROOT + k] = True
-    return m
-
-
-ROOT_ONLY = np.r_[np.ones(6, bool), np.zeros(sk.N_ANGLES, bool)]
-LEVEL1 = ROOT_ONLY | _dof_mask({"abdomen", "thorax", "l_thigh", "r_thigh", "l_upper_arm", "r_upper_arm",
-                                 "l_clavicle", "r_clavicle", "neck"})
-LEVEL2 = LEVEL1 | _dof_mask({"l_shin", "r_shin", "l_forearm", "r_forearm", "l_thigh_twist", "r_thigh_twist",
-                              "l_upper_arm_twist", "r_upper_arm_twist", "head"})
-ALL = np.ones(sk.N_DOF, bool)
-HIERARCHY = (ROOT_ONLY, LEVEL1, LEVEL2, ALL)
 
 
 @dataclass
@@ -107,7 +91,7 @@ class TrackerConfig:
     relax_dofs: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     relax_min_deg: float = 30.0
     #: frames in a row still lost after the hierarchical recovery before the tracker
-    #: re-initialises (core.autoinit.reinitialise: root re-found from the visual hull, yaw
+    #: re-initialises (core.orientation.reinitialise: root re-found from the visual hull, yaw
     #: searched around the last good heading, from the last good angles and the generic
     #: A-pose); 0 disables
     reinit_after: int = 3
@@ -384,11 +368,10 @@ class Tracker:
 
     def reinitialise(self, obs, res):
         """A run of ``reinit_after`` lost frames: re-initialise with the automatic start's
-        machinery (core.autoinit.reinitialise) and keep the result when it is not flagged
+        machinery (core.orientation.reinitialise) and keep the result when it is not flagged
         lost and explains the images better (the recovery's score).  ``res.reinitialised``
         tells; the run of lost frames restarts either way, so a take that cannot be
         re-found is retried every ``reinit_after`` frames, not every frame."""
-        from .autoinit import reinitialise
         history = list(self.history)
         start = self.last_good if self.last_good is not None else history[-1]
         pose = reinitialise(self, obs, start)

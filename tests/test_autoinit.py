@@ -8,7 +8,9 @@ import pytest
 pytest.importorskip("bpy")
 
 from markerless_mocap.core import autoinit as ai  # noqa: E402
+from markerless_mocap.core import orientation  # noqa: E402
 from markerless_mocap.core import skeleton as sk  # noqa: E402
+from markerless_mocap.core import visual_hull as vh  # noqa: E402
 from markerless_mocap.core.calib_io import load_calibration  # noqa: E402
 from markerless_mocap.core.errors import MocapInputError  # noqa: E402
 from markerless_mocap.core.joints import LIMB_JOINTS, TRC_JOINTS  # noqa: E402
@@ -49,11 +51,11 @@ def _mpjpe(skel, pose, gt):
 
 def test_visual_hull(frame0):
     cams, _, obs, gt = frame0
-    hull = ai.visual_hull(cams, [ob.sil for ob in obs])
+    hull = vh.visual_hull(cams, [ob.sil for ob in obs])
     assert abs(hull["height"] - HEIGHT) < 0.12
     assert np.linalg.norm(hull["root_xy"] - gt[0, :2]) < 0.06
     with pytest.raises(MocapInputError, match="1 camera"):
-        ai.visual_hull(cams, [obs[0].sil] + [np.zeros_like(ob.sil) for ob in obs[1:]])
+        vh.visual_hull(cams, [obs[0].sil] + [np.zeros_like(ob.sil) for ob in obs[1:]])
     # tiny specks in the corners of two views do not intersect in 3-D
     specks = []
     for i, ob in enumerate(obs):
@@ -63,7 +65,7 @@ def test_visual_hull(frame0):
             s[-3:, -3:] = i == 1
         specks.append(s)
     with pytest.raises(MocapInputError, match="do not intersect|empty"):
-        ai.visual_hull(cams, specks)
+        vh.visual_hull(cams, specks)
 
 
 def test_auto_initialise_and_reinitialise(frame0):
@@ -91,14 +93,14 @@ def test_auto_initialise_and_reinitialise(frame0):
     bad.root_R = sk.rot_axis(2, np.radians(60)) @ bad.root_R
     bad.root_t = bad.root_t + np.array([0.25, -0.1, 0.0])
     assert _mpjpe(skel, bad, gt) > 0.15
-    p2 = ai.reinitialise(tr, obs, bad, yaw_offsets_deg=(0, -60), keep=1, try_generic=False)
+    p2 = orientation.reinitialise(tr, obs, bad, yaw_offsets_deg=(0, -60), keep=1, try_generic=False)
     assert _mpjpe(skel, p2, gt) < 0.07
     assert tr.history and tr.history[-1] is p2
 
 
 def test_tracker_reinitialises_after_a_run_of_lost_frames(frame0):
     """The tracker's own path: frames still lost after recovery, ``reinit_after`` of them
-    in a row, trigger core.autoinit.reinitialise; the report lists the frame."""
+    in a row, trigger core.orientation.reinitialise; the report lists the frame."""
     from markerless_mocap.core.pipeline import TakeResult
     from markerless_mocap.core.tracker import TrackerConfig
     cams, images, obs, gt = frame0
@@ -156,10 +158,10 @@ def test_hull_floor_ignores_stray_voxels_under_the_feet():
     feet = np.repeat(np.arange(0.015, 0.3, v), 100)               # 100 voxels per layer
     body = rng.uniform(0.3, 1.7, 3000)
     stray = np.full(3, -0.045)                                    # 3 voxels, 6 cm below
-    assert ai.hull_floor(np.r_[feet, body], v) == pytest.approx(0.0)
-    assert ai.hull_floor(np.r_[stray, feet, body], v) == pytest.approx(0.0)
+    assert vh.hull_floor(np.r_[feet, body], v) == pytest.approx(0.0)
+    assert vh.hull_floor(np.r_[stray, feet, body], v) == pytest.approx(0.0)
     thin = np.full(30, -0.045)                                    # a real layer (30%) counts
-    assert ai.hull_floor(np.r_[thin, feet, body], v) == pytest.approx(-0.06)
+    assert vh.hull_floor(np.r_[thin, feet, body], v) == pytest.approx(-0.06)
 
 
 def test_auto_track_at_a_working_resolution():
