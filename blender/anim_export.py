@@ -25,173 +25,17 @@ from ..core.joints import TRC_JOINTS
 from ..core.pipeline import bvh_arrays
 from ..core.trc import write_trc
 from . import armature as barm
+from .armature import CONFIDENCE_PROP, confidence_path, joint_bone, key_body, key_confidence  # noqa: F401
 from .export import export_fbx
+from .fcurves import (action_fcurves, action_frames, ensure_fcurves, evaluate, fcurve_table,  # noqa: F401
+                      new_action, write_curve)
 
-_EUL_COL = {"x": 0, "y": 2, "z": 1}
-
-
-# ------------------------------------------------------------------------------------ F-curves
-def action_fcurves(action, obj=None):
-    """All F-curves of ``action`` (legacy or layered; for a layered action the channel bag of
-    ``obj``'s slot if it has one, else the first channel bag)."""
-    if action is None:
-        return []
-    layers = getattr(action, "layers", None)
-    if layers is not None and len(layers):
-        slot = None
-        if obj is not None and obj.animation_data is not None and obj.animation_data.action == action:
-            slot = obj.animation_data.action_slot
-        for layer in layers:
-            for strip in layer.strips:
-                bags = list(strip.channelbags)
-                if slot is not None:
-                    for b in bags:
-                        if b.slot == slot:
-                            return list(b.fcurves)
-                if bags:
-                    return list(bags[0].fcurves)
-        return []
-    return list(action.fcurves)
+# The F-curve helpers (blender.fcurves) and the armature's keying (blender.armature) were
+# defined here first: they are imported above so ``anim_export.key_body``,
+# ``anim_export.write_curve`` ... keep working for every caller.
 
 
-def ensure_fcurves(action, obj):
-    """The container of ``obj``'s F-curves in ``action``: the action itself before 4.4 (legacy
-    ``action.fcurves`` / ``action.groups``), the channel bag of ``obj``'s slot (created with its
-    layer / keyframe strip when missing) for layered actions.  Both have ``.fcurves`` and
-    ``.groups``.  ``action`` must be assigned to ``obj``.
-
-    (``blender.armature._channelbag_fcurves`` calls ``anim_utils.action_ensure_channelbag_for_slot``,
-    which bpy 4.5 does not have; this does the same with the 4.4+ API.)
-    """
-    if bpy.app.version >= (4, 4, 0) and hasattr(action, "layers"):
-        ad = obj.animation_data
-        if ad is None or ad.action != action:
-            raise ValueError(f"action {action.name!r} is not assigned to {obj.name!r}")
-        slot = ad.action_slot
-        if slot is None:
-            slot = action.slots.new(id_type="OBJECT", name=obj.name)
-            ad.action_slot = slot
-        layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
-        strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
-        return strip.channelbag(slot, ensure=True)
-    return action
-
-
-def new_action(obj, name):
-    """A new action (fake user) assigned to ``obj``; the previous action is kept with a fake
-    user too, never overwritten.  Returns (new action, container for :func:`write_curve`)."""
-    ad = obj.animation_data or obj.animation_data_create()
-    old = ad.action
-    if old is not None:
-        old.use_fake_user = True
-    act = bpy.data.actions.new(name)
-    act.use_fake_user = True
-    ad.action = act
-    return act, ensure_fcurves(act, obj)
-
-
-def write_curve(bag, data_path, index, frames, values, group=None, interpolation="LINEAR"):
-    """One F-curve written in bulk (``keyframe_points.add`` + ``foreach_set``).
-
-    bag: from :func:`ensure_fcurves` / :func:`new_action`; frames, values (n,); the keys get
-    ``interpolation`` (LINEAR by default: the curve between keys is the straight line, which is
-    what key reduction's tolerance is computed for).  Returns the F-curve.
-    """
-    fc = bag.fcurves.new(data_path, index=index)
-    if group:
-        grp = bag.groups.get(group) if hasattr(bag.groups, "get") else None
-        fc.group = grp or bag.groups.new(group)
-    n = len(frames)
-    fc.keyframe_points.add(n)
-    co = np.empty(2 * n, dtype=np.float32)
-    co[0::2] = frames
-    co[1::2] = values
-    fc.keyframe_points.foreach_set("co", co)
-    code = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[interpolation].value
-    fc.keyframe_points.foreach_set("interpolation", [code] * n)
-    fc.update()
-    return fc
-
-
-def key_body(obj, skel, poses, scene_frames, action_name=None):
-    """Key Pose objects on a mocap armature in a new action (the channels of
-    ``blender.armature.pose_channels``, bulk ``foreach_set``).  Returns the action."""
-    act, fcs = new_action(obj, action_name or f"{obj.name} track")
-    sf = np.asarray(scene_frames, float)
-    eul, loc = barm.pose_channels(skel, poses)
-    root = barm.BONE_NAMES[0]
-    for i in range(3):
-        write_curve(fcs, f'pose.bones["{root}"].location', i, sf, loc[:, i], root)
-    for k, n in enumerate(barm.BONE_NAMES):
-        cols = [0, 1, 2] if k == 0 else sorted(_EUL_COL[a] for a in sk.SEGMENTS[k][2])
-        for i in cols:
-            write_curve(fcs, f'pose.bones["{n}"].rotation_euler', i, sf, eul[n][:, i], n)
-    return act
-
-
-#: custom property keyed on every pose bone a TRC joint drives: the joint's confidence
-#: (``core.confidence``), one key per tracked frame, an F-curve in the Graph Editor
-CONFIDENCE_PROP = "mocap_confidence"
-
-
-def joint_bone(name):
-    """The bone a ``TRC_JOINTS`` joint drives: the one rotating at it, named after it
-    (``blender.armature``: ``l_elbow`` is the forearm bone), ``HumanoidRoot`` for the
-    sacroiliac."""
-    return barm.BONE_NAMES[sk.JOINT_SEGMENT[name]]
-
-
-def confidence_path(name):
-    """F-curve data path of joint ``name``'s confidence (:data:`CONFIDENCE_PROP`)."""
-    return f'pose.bones["{joint_bone(name)}"]["{CONFIDENCE_PROP}"]'
-
-
-def key_confidence(obj, action, scene_frames, conf, names=TRC_JOINTS):
-    """Key the per-joint confidence ``conf`` (F, J), of joints ``names``, on scene frames
-    ``scene_frames`` (F,) as the custom property :data:`CONFIDENCE_PROP` of each joint's
-    bone (:func:`joint_bone`), in ``action`` (assigned to ``obj``); bulk writes like
-    :func:`key_body`, the curves in the bone's group.  Frames without a value (NaN) get
-    no key.  Returns the F-curves written."""
-    sf = np.asarray(scene_frames, float)
-    C = np.asarray(conf, float).reshape(len(sf), len(names))
-    bag = ensure_fcurves(action, obj)
-    out = []
-    for j, n in enumerate(names):
-        ok = np.isfinite(C[:, j])
-        if not ok.any():
-            continue
-        bone = joint_bone(n)
-        pb = obj.pose.bones[bone]
-        pb[CONFIDENCE_PROP] = float(C[ok, j][0])
-        pb.id_properties_ui(CONFIDENCE_PROP).update(
-            min=0.0, max=1.0, soft_min=0.0, soft_max=1.0,
-            description=f"how well the images supported the segments meeting at {n} (0-1)")
-        out.append(write_curve(bag, confidence_path(n), 0, sf[ok], C[ok, j], bone))
-    return out
-
-
-def fcurve_table(action, obj=None):
-    """``{(data_path, index): FCurve}``."""
-    return {(fc.data_path, fc.array_index): fc for fc in action_fcurves(action, obj)}
-
-
-def action_frames(action):
-    """Integer frames ``start..end`` (inclusive) of the action's frame range, (F,) int."""
-    a, b = action.frame_range
-    return np.arange(int(round(a)), int(round(b)) + 1)
-
-
-def evaluate(fc, frames):
-    """Values (F,) of an F-curve at ``frames`` (fast path when keys sit on exactly those frames)."""
-    n = len(fc.keyframe_points)
-    if n == len(frames):
-        co = np.empty(2 * n, np.float32)
-        fc.keyframe_points.foreach_get("co", co)
-        if np.array_equal(co[0::2], np.asarray(frames, np.float32)):
-            return co[1::2].astype(float)
-    return np.array([fc.evaluate(float(f)) for f in frames], float)
-
-
+# ------------------------------------------------------------------------------------ the tracked armature
 def scene_fps(scene):
     return scene.render.fps / scene.render.fps_base
 
@@ -281,7 +125,7 @@ def poses_from_channels(skel, chan, F, world=None):
     k = 0
     for i in range(1, sk.N_SEG):
         for ax in sk.SEGMENTS[i][2]:
-            v = chan(barm.BONE_NAMES[i], "rotation_euler", _EUL_COL[ax])
+            v = chan(barm.BONE_NAMES[i], "rotation_euler", barm.EUL_COL[ax])
             angles[:, k] = -v if ax == "y" else v
             k += 1
     root = barm.BONE_NAMES[0]
@@ -310,7 +154,7 @@ def pose_channel_values(poses, skel):
     k = 0
     for i in range(1, sk.N_SEG):
         for ax in sk.SEGMENTS[i][2]:
-            out[(barm.BONE_NAMES[i], "rotation_euler", _EUL_COL[ax])] = -A[:, k] if ax == "y" else A[:, k]
+            out[(barm.BONE_NAMES[i], "rotation_euler", barm.EUL_COL[ax])] = -A[:, k] if ax == "y" else A[:, k]
             k += 1
     root = barm.BONE_NAMES[0]
     Rb = np.array([P.T @ p.root_R @ P for p in poses])

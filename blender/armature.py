@@ -16,8 +16,9 @@ the cone's sizes stored as custom properties on the bone (``mocap_a`` ...), so t
 survive save / load and can be edited in the panel.
 
 Keying writes whole F-curves at once (``keyframe_points.add`` + ``foreach_set``),
-never one ``keyframe_insert`` per channel per frame.  Works with the legacy
-``action.fcurves`` (4.2, 4.3) and with layered actions / channel bags (4.4+, 5.x).
+never one ``keyframe_insert`` per channel per frame (``blender.fcurves``).  Works with the
+legacy ``action.fcurves`` (4.2, 4.3) and with layered actions / channel bags (4.4+, 5.x).
+The tracked joints' confidence is keyed the same way (:func:`key_confidence`).
 """
 import math
 
@@ -26,10 +27,14 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core import skeleton as sk
+from ..core.joints import TRC_JOINTS
+from .fcurves import ensure_fcurves, new_action, write_curve
 
 ARMATURE_NAME = "Mocap Body"
 #: chain frame -> bone axes (columns: bone X, Y, Z expressed in chain-frame coordinates)
 P_BONE = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+#: chain rotation axis -> index of the bone's ``rotation_euler`` channel ((a, c, -b), mode 'YZX')
+EUL_COL = {"x": 0, "y": 2, "z": 1}
 
 
 def bone_name(i):
@@ -204,6 +209,63 @@ def _euler_yzx(M, prev=None):
     return best
 
 
+def key_body(obj, skel, poses, scene_frames, action_name=None):
+    """Key Pose objects on a mocap armature in a new action (the channels of
+    :func:`pose_channels`, bulk ``foreach_set``).  Returns the action."""
+    act, fcs = new_action(obj, action_name or f"{obj.name} track")
+    sf = np.asarray(scene_frames, float)
+    eul, loc = pose_channels(skel, poses)
+    root = BONE_NAMES[0]
+    for i in range(3):
+        write_curve(fcs, f'pose.bones["{root}"].location', i, sf, loc[:, i], root)
+    for k, n in enumerate(BONE_NAMES):
+        cols = [0, 1, 2] if k == 0 else sorted(EUL_COL[a] for a in sk.SEGMENTS[k][2])
+        for i in cols:
+            write_curve(fcs, f'pose.bones["{n}"].rotation_euler', i, sf, eul[n][:, i], n)
+    return act
+
+
+#: custom property keyed on every pose bone a TRC joint drives: the joint's confidence
+#: (``core.confidence``), one key per tracked frame, an F-curve in the Graph Editor
+CONFIDENCE_PROP = "mocap_confidence"
+
+
+def joint_bone(name):
+    """The bone a ``TRC_JOINTS`` joint drives: the one rotating at it, named after it
+    (see :func:`bone_name`: ``l_elbow`` is the forearm bone), ``HumanoidRoot`` for the
+    sacroiliac."""
+    return BONE_NAMES[sk.JOINT_SEGMENT[name]]
+
+
+def confidence_path(name):
+    """F-curve data path of joint ``name``'s confidence (:data:`CONFIDENCE_PROP`)."""
+    return f'pose.bones["{joint_bone(name)}"]["{CONFIDENCE_PROP}"]'
+
+
+def key_confidence(obj, action, scene_frames, conf, names=TRC_JOINTS):
+    """Key the per-joint confidence ``conf`` (F, J), of joints ``names``, on scene frames
+    ``scene_frames`` (F,) as the custom property :data:`CONFIDENCE_PROP` of each joint's
+    bone (:func:`joint_bone`), in ``action`` (assigned to ``obj``); bulk writes like
+    :func:`key_body`, the curves in the bone's group.  Frames without a value (NaN) get
+    no key.  Returns the F-curves written."""
+    sf = np.asarray(scene_frames, float)
+    C = np.asarray(conf, float).reshape(len(sf), len(names))
+    bag = ensure_fcurves(action, obj)
+    out = []
+    for j, n in enumerate(names):
+        ok = np.isfinite(C[:, j])
+        if not ok.any():
+            continue
+        bone = joint_bone(n)
+        pb = obj.pose.bones[bone]
+        pb[CONFIDENCE_PROP] = float(C[ok, j][0])
+        pb.id_properties_ui(CONFIDENCE_PROP).update(
+            min=0.0, max=1.0, soft_min=0.0, soft_max=1.0,
+            description=f"how well the images supported the segments meeting at {n} (0-1)")
+        out.append(write_curve(bag, confidence_path(n), 0, sf[ok], C[ok, j], bone))
+    return out
+
+
 def key_poses(obj, skel, frames, poses, residuals=None, action_name=None, scene_frames=None,
               confidence=None):
     """Key the armature on scene frames ``scene_frames`` (default: ``frames``) in a new action
@@ -212,10 +274,9 @@ def key_poses(obj, skel, frames, poses, residuals=None, action_name=None, scene_
     ``residuals`` (F,) are keyed on the custom property ``mocap_residual`` of the object so
     they can be plotted in the Graph Editor; ``confidence`` (F, 15), the per-joint confidence
     of ``core.joints.TRC_JOINTS``, on the custom property ``mocap_confidence`` of the bone
-    each joint drives (``blender.anim_export.key_confidence``).  Bulk F-curve writes
-    (``blender.anim_export``, legacy and layered actions).  Returns the action.
+    each joint drives (:func:`key_confidence`).  Bulk F-curve writes
+    (``blender.fcurves``, legacy and layered actions).  Returns the action.
     """
-    from .anim_export import key_body, key_confidence, ensure_fcurves, write_curve
     sf = np.asarray(scene_frames if scene_frames is not None else frames, dtype=float)
     act = key_body(obj, skel, poses, sf, action_name=action_name)
     if residuals is not None:
