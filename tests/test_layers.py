@@ -201,6 +201,15 @@ def test_layers_import_downwards(graph):
                       + ", ".join(f"{a} -> {b}" for a, b in gone))
 
 
+def test_only_relative_imports(tool, graph):
+    """The package imports itself relatively only: installed, it is ``bl_ext.<repo>.<id>``,
+    not ``markerless_mocap`` (the tests' alias, ``_pkgalias``)."""
+    _, external = graph
+    own = {"markerless_mocap", "bl_ext", "_pkgalias", "cli"} | set(tool.PACKAGES)
+    bad = sorted((m, name) for m, names in external.items() for name in names if name in own)
+    assert not bad, bad
+
+
 def test_layer_rule_catches_what_it_should(tool, tmp_path):
     """The rule on a made-up package: each kind of violation is reported."""
     for pkg, files in {"core": {"a.py": "import bpy\nfrom ..blender import b\n", "ok.py": "import numpy\n"},
