@@ -126,6 +126,25 @@ def frame_confidence(ev, body, tol_px):
 # ----------------------------------------------------------------------------- the take's file
 
 #: the confidence written beside the take's TRC (same rows: TRC ``Frame#`` and ``Time``)
+#: the limbs of :func:`weakest_limb`: name -> the joints whose confidence is the limb's support
+LIMB_JOINTS = {"l_arm": ("l_elbow", "l_wrist"), "r_arm": ("r_elbow", "r_wrist"),
+               "l_leg": ("l_knee", "l_ankle"), "r_leg": ("r_knee", "r_ankle")}
+
+
+def weakest_limb(joint_conf):
+    """The limb the images support least, relative to the others: ``(name, ratio)``, where a
+    limb's support is the mean confidence of its joints (:data:`LIMB_JOINTS`) and ``ratio``
+    is the weakest limb's support over the median of the other three limbs' (1.0 when they
+    have none).  Relative, because what a limb's outline and edges give varies with the
+    footage (a real camera's limbs are supported about half as well as a render's), while a
+    lost limb is supported far less than the other limbs of the same frame."""
+    jc = np.asarray(joint_conf, float)
+    sup = {k: float(np.mean([jc[TRC_JOINTS.index(j)] for j in js])) for k, js in LIMB_JOINTS.items()}
+    name = min(sup, key=sup.get)
+    ref = float(np.median([v for k, v in sup.items() if k != name]))
+    return name, (sup[name] / ref if ref > 0 else 1.0)
+
+
 CSV_FILE = "take_confidence.csv"
 
 

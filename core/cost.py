@@ -80,6 +80,8 @@ class CameraObs:
     sil: np.ndarray = None        #: (H, W) bool silhouette (reports, sizing)
     contour_points: np.ndarray = None  #: (K, 2) silhouette boundary points (image -> model term)
     outside_map: np.ndarray = None     #: (H, W) float32 distance to the silhouette (0 inside), px
+    #: (n,) index in ``contour_points`` where each closed outline starts (None: one outline)
+    contour_starts: np.ndarray = None
 
 
 @dataclass
@@ -90,6 +92,7 @@ class Evaluation:
     model_dist: list = field(default_factory=list)   #: per camera: D at visible samples (px)
     model_cone: list = field(default_factory=list)   #: per camera: cone index of each ``model_dist`` entry
     projected: list = field(default_factory=list)    #: per camera: (uv (C,2,N,2), visible (C,2,N))
+    unexplained_m: float = None   #: set by core.tracker.Tracker.evaluate (FrameResult.unexplained_m)
 
 
 def visible_rim_samples(R, o, body, cam, n):

@@ -140,6 +140,8 @@ class TakeResult:
     seconds: list = field(default_factory=list)
     penetration_m: list = field(default_factory=list)
     coverage: list = field(default_factory=list)
+    #: per frame, FrameResult.unexplained_m (the longest unexplained outline, metres)
+    unexplained_m: list = field(default_factory=list)
     recovered: list = field(default_factory=list)      #: video frame indices re-fitted after a loss
     coupled: list = field(default_factory=list)        #: per frame, particle-filter targets used in the fit
     flipped: dict = field(default_factory=dict)        #: mirror hypothesis DOF -> frames where it was kept
@@ -166,6 +168,7 @@ class TakeResult:
         self.seconds.append(res.seconds)
         self.penetration_m.append(res.penetration_m)
         self.coverage.append(res.coverage)
+        self.unexplained_m.append(res.unexplained_m)
         self.coupled.append(tuple(res.coupled))
         jc, cc = getattr(res, "joint_confidence", None), getattr(res, "cone_confidence", None)
         self.joint_confidence.append(np.full(len(TRC_JOINTS), np.nan) if jc is None else np.asarray(jc, float))
@@ -211,12 +214,19 @@ class TakeResult:
 
 def silhouette_contour(sil, step=2):
     """(K, 2) points (u, v) along the outer boundaries of a silhouette, every ``step`` px."""
+    return silhouette_contours(sil, step)[0]
+
+
+def silhouette_contours(sil, step=2):
+    """The outer boundaries of a silhouette: ((K, 2) points (u, v) every ``step`` px, in
+    order along each closed outline, (n,) index of each outline's first point)."""
     import cv2
     cs, _ = cv2.findContours(sil.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not cs:
-        return np.zeros((0, 2))
-    pts = np.concatenate([c.reshape(-1, 2)[::step] for c in cs]).astype(float)
-    return pts
+        return np.zeros((0, 2)), np.zeros(0, int)
+    parts = [c.reshape(-1, 2)[::step] for c in cs]
+    starts = np.cumsum([0] + [len(q) for q in parts[:-1]])
+    return np.concatenate(parts).astype(float), starts
 
 
 def outside_distance(sil, max_dist=100.0):
@@ -237,8 +247,9 @@ def observe(images, cameras, bgs, pool=None, priors=None, detectors=None):
         pp = None if detectors is None else detectors[ci].detect(images[ci]).mask
         f = compute_features(images[ci], bgs[ci], down=cameras[ci].image_down(),
                              prior=None if priors is None else priors[ci], person_prob=pp)
-        return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette,
-                         silhouette_contour(f.silhouette), outside_distance(f.silhouette))
+        pts, starts = silhouette_contours(f.silhouette)
+        return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette, pts, outside_distance(f.silhouette),
+                         contour_starts=starts)
     if pool is None:
         return [one(i) for i in range(len(cameras))]
     return list(pool.map(one, range(len(cameras))))
@@ -681,6 +692,7 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "near_fraction": [float(r) for r in state.near_fraction],
         "lost": [int(f) for f in state.lost],
         "coverage": [float(c) for c in state.coverage],
+        "unexplained_outline_m": [round(float(c), 3) for c in state.unexplained_m],
         "max_penetration_m": float(max(state.penetration_m)) if state.penetration_m else 0.0,
         "extensions": state.extensions_report(),
         "init_joint_rms_m": state.init_rms_m,

@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import body as bd
 from . import skeleton as sk
-from .confidence import frame_confidence
+from .confidence import frame_confidence, weakest_limb
 from .cost import ChamferCost, CostConfig, levenberg_marquardt, soft_bounds
 from .hierarchy import ALL, HIERARCHY
 from .joint_fit import (MEASURED_LENGTHS, fit_pose_to_joints, fit_skeleton_to_joints,  # noqa: F401
@@ -30,22 +31,64 @@ def contour_coverage(obs, ev, tol_px):
     """Fraction of silhouette-boundary points within ``tol_px`` of a visible projected rim
     sample, over all cameras (the part of the actor's outline the model explains).  A limb
     the model has lost leaves its outline unexplained even when the remaining contours fit."""
+    return outline_check(obs, ev, tol_px)[0]
+
+
+def _longest_unexplained(hit, points, starts):
+    """Length (px, along the outline) of the longest run of False in ``hit`` (bool (K,))
+    over ``points`` ((K, 2), in order along closed outlines that begin at ``starts``),
+    counted round each outline; outlines without a single True (a blob the model does not
+    touch at all: not the actor's outline) are left out."""
+    best = 0.0
+    bounds = list(starts) + [len(hit)]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        h = hit[a:b]
+        if len(h) < 2 or h.all() or not h.any():
+            continue
+        r = -int(np.argmax(h))                      # start on an explained point: runs do not wrap
+        h, P = np.roll(h, r), np.roll(points[a:b], r, axis=0)
+        gap = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)   # each point to the next
+        run = np.cumsum(np.where(h, 0.0, gap))
+        first = np.flatnonzero(~h & h[np.arange(len(h)) - 1])     # h[0] is True: first >= 1
+        last = np.flatnonzero(~h & np.r_[h[1:], True])
+        best = max(best, float((run[last] - run[first - 1]).max()))
+    return best
+
+
+def outline_check(obs, ev, tol_px):
+    """How much of the silhouettes' outline the model at ``ev`` explains.
+
+    Returns ``(coverage, runs)``: ``coverage`` is :func:`contour_coverage`, the fraction of
+    silhouette-boundary points (about 400 per camera) within ``tol_px`` of a visible rim
+    sample; ``runs`` (one per camera, px; 0 without a silhouette) the longest unbroken
+    stretch of one outline that no visible rim sample comes within ``tol_px`` of (see
+    :func:`_longest_unexplained`).  Rigid cones miss a real body's outline in short
+    stretches everywhere (the top of the head, the feet, the shoulders' slope); a limb the
+    model has lost leaves a long one, as long as the limb, in every camera that sees it
+    (docs/method.md §7.2)."""
     hit = tot = 0
+    runs = []
     for ob, (uv, vis) in zip(obs, ev.projected):
         Y = ob.contour_points
         if Y is None or len(Y) == 0:
+            runs.append(0.0)
             continue
-        Y = Y[:: max(1, len(Y) // 400)]
+        step = max(1, len(Y) // 400)
+        Y = Y[::step]
         pair = vis[:, :, :-1] & vis[:, :, 1:]
         a, b = uv[:, :, :-1][pair], uv[:, :, 1:][pair]
         t = np.linspace(0, 1, 5)[:, None, None]
         Q = np.concatenate([uv[vis], (a[None] * (1 - t) + b[None] * t).reshape(-1, 2)])
         tot += len(Y)
         if len(Q) == 0:
+            runs.append(0.0)
             continue
         d, _ = cKDTree(Q).query(Y, distance_upper_bound=tol_px)
-        hit += int(np.isfinite(d).sum())
-    return hit / tot if tot else 1.0
+        h = np.isfinite(d)
+        hit += int(h.sum())
+        st = np.zeros(1, int) if ob.contour_starts is None else -(-np.asarray(ob.contour_starts) // step)
+        runs.append(_longest_unexplained(h, Y, np.unique(np.clip(st, 0, len(h)))))
+    return (hit / tot if tot else 1.0), runs
 
 
 @dataclass
@@ -60,7 +103,20 @@ class TrackerConfig:
     near_px: float = 3.0
     lost_fraction: float = 0.4
     w_init_joints: float = 300.0    #: per metre, 3-D init-joint term on the first frame
-    lost_coverage: float = 0.8      #: min fraction of silhouette boundary explained by the model
+    #: a frame is lost when less than this fraction of the silhouettes' outline is near a
+    #: visible model contour (:func:`contour_coverage`): the whole model off the images
+    lost_coverage: float = 0.65
+    #: ... or when a limb is lost: in at least two cameras, an unbroken stretch of the
+    #: outline longer than this fraction of the actor's stature is unexplained
+    #: (:func:`outline_check`; 0.3 m for a 1.75 m actor, longer than a forearm, 0.146 of
+    #: the stature; the cones' misfit of a real body, at the head, feet and shoulders,
+    #: leaves shorter stretches) ...
+    lost_outline: float = 0.17
+    #: ... while one limb's image support is below this fraction of the other limbs'
+    #: (``core.confidence.weakest_limb``; a shadow or a passer-by joined to the silhouette
+    #: leaves outline unexplained too, but every limb of the model supported).  How both
+    #: were chosen: docs/benchmarks.md, 2026-12-19
+    lost_limb_ratio: float = 0.6
     #: multiplies ``near_px``, ``lost_residual_px`` (and the automatic start's refusal
     #: threshold): they were set where the actor is 230-410 px tall; None = 1 (the pipeline
     #: entry points set it from the cameras for larger actors, core.pipeline.pixel_scale)
@@ -130,6 +186,10 @@ class FrameResult:
     iterations: int
     seconds: float = 0.0
     coverage: float = 1.0         #: fraction of silhouette-boundary points near a visible model contour
+    #: the second longest, over the cameras, of each camera's longest unexplained stretch of
+    #: silhouette outline (:func:`outline_check`), metres at the actor's distance
+    unexplained_m: float = 0.0
+    lost_limb: str = None         #: the limb (core.confidence.LIMB_JOINTS) found lost, if the outline test said so
     penetration_m: float = 0.0    #: deepest interpenetration between non-adjacent cones
     recovered: bool = False       #: this frame was re-fitted after being flagged lost
     coupled: tuple = ()           #: targets of the particle filters that pulled this frame's fit
@@ -155,6 +215,7 @@ class Tracker:
         self.limbs = None        # core.limb_filters.LimbFilters once started (particle_filters)
         self.coupling = None     # this frame's filter targets used in the fit
         self.lost_run = 0        # frames in a row flagged lost (after recovery)
+        self.stature = bd.stature(skel)
         self._new_collisions()
 
     def predict(self):
@@ -173,14 +234,23 @@ class Tracker:
 
     def evaluate(self, obs, pose):
         """(median model->image distance px, fraction of visible samples near a contour,
-        fraction of silhouette-boundary points near a visible model contour, Evaluation)."""
+        fraction of silhouette-boundary points near a visible model contour, Evaluation).
+        ``Evaluation.unexplained_m`` is set: :attr:`FrameResult.unexplained_m`."""
         cost = ChamferCost(self.skel, self.body, obs, self.cfg.cost)
         ev = cost(pose, np.zeros(sk.N_DOF), jac=False, keep_projection=True)
+        ev.unexplained_m = float("inf")
         d = np.concatenate(ev.model_dist) if ev.model_dist else np.zeros(0)
         if len(d) == 0:
             return float("inf"), 0.0, 0.0, ev
         near = self.cfg.near_px * self.cfg.px
-        return (float(np.median(d)), float(np.mean(d < near)), contour_coverage(obs, ev, 2 * near), ev)
+        cov, runs = outline_check(obs, ev, 2 * near)
+        metres = []
+        for ob, run in zip(obs, runs):
+            depth = (ob.cam.R @ pose.root_t + ob.cam.t)[2]
+            if depth > 0:
+                metres.append(run * depth / ob.cam.K[0, 0])
+        ev.unexplained_m = sorted(metres)[-2] if len(metres) >= 2 else 0.0
+        return float(np.median(d)), float(np.mean(d < near)), cov, ev
 
     def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None, points=None):
         """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info).
@@ -280,7 +350,7 @@ class Tracker:
                 continue
             edges = oriented_edges(img, np.array(segs))
             new.append(type(ob)(ob.cam, chamfer_map(edges, ob.sil), np.stack(np.nonzero(edges)[::-1], 1).astype(float),
-                                ob.sil, ob.contour_points, ob.outside_map))
+                                ob.sil, ob.contour_points, ob.outside_map, ob.contour_starts))
         return self.fit(new, pose, iters=iters, prior_pose=pose, points=self.coupling)
 
     def track(self, obs, images=None):
@@ -390,8 +460,12 @@ class Tracker:
         if self.collisions is not None:
             depth, _ = self.collisions.max_penetration(sk.forward_kinematics(self.skel, pose), self.body,
                                                        tolerated=False)
+        limb, ratio = weakest_limb(joint_conf)
+        limb_lost = ev.unexplained_m > self.cfg.lost_outline * self.stature and ratio < self.cfg.lost_limb_ratio
         lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px * self.cfg.px
                 or frac < self.cfg.lost_fraction
-                or cov < self.cfg.lost_coverage)
-        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, penetration_m=float(depth),
+                or cov < self.cfg.lost_coverage
+                or limb_lost)
+        return FrameResult(pose, med, frac, bool(lost), its, coverage=cov, unexplained_m=ev.unexplained_m,
+                           lost_limb=limb if limb_lost else None, penetration_m=float(depth),
                            joint_confidence=joint_conf, cone_confidence=cone_conf)

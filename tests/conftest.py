@@ -72,7 +72,8 @@ BOTH_PYTHONS = {
     "test_autoinit.py::test_auto_start_without_plates_names_the_missing_plate",
     # core arithmetic, seconds each
     "test_calib_io.py", "test_camera.py", "test_cleanup.py", "test_collisions.py", "test_layers.py",
-    "test_confidence.py", "test_cost.py", "test_evaluate.py", "test_features.py", "test_kinematics.py",
+    "test_confidence.py", "test_cost.py", "test_evaluate.py", "test_lost_test.py", "test_features.py",
+    "test_kinematics.py",
     "test_limb_filters.py", "test_model_prior.py", "test_particles.py",
     "test_pipeline_backgrounds.py", "test_rig_refine.py", "test_detector.py", "test_sizing.py", "test_trc.py",
     "test_triangulate.py",
