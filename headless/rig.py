@@ -3,7 +3,7 @@
 ``cli.py rig --calib FILE [--calib FILE2] [--units auto|m|mm] [--image-size WxH] --out RIG.toml``
 
 Goes through the same functions as the UI operators (``mocap.import_rig`` then
-``mocap.export_rig``), so the written TOML is what the Blender rig holds.  An EasyMocap
+``mocap.export_rig``: ``blender.rig_io``), so the written TOML is what the Blender rig holds.  An EasyMocap
 ``intri.yml`` / ``extri.yml`` pair is given as two ``--calib`` (or one: the sibling is
 found automatically); EasyMocap does not store the image size, give ``--image-size``.
 """
@@ -42,8 +42,7 @@ def add_arguments(parser):
 def run(args):
     import bpy
 
-    from ..operators.export_rig import export_rig_file
-    from ..operators.import_rig import import_rig_files
+    from ..blender.rig_io import export_rig_file, import_rig_files
 
     if len(args.calib) > 2:
         raise MocapInputError(f"--calib given {len(args.calib)} times: one calibration file, "

@@ -20,13 +20,13 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from ..blender import armature
 from ..blender import body_io
 from ..blender import cameras as rig_cameras
+from ..blender.rig_io import rig_objects
 from ..core import body as bd
 from ..core import skeleton as sk
 from ..core.errors import MocapInputError
 from ..core.joints import REQUIRED_INIT_JOINTS
 from ..core.pipeline import load_init_joints
 from ..core.tracker import fit_pose_to_joints, fit_skeleton_to_joints
-from .import_rig import rig_objects
 
 PROPORTIONS = (
     ('AUTO', "Automatic", "Joints file if given, else joint markers on the current frame, else the height"),

@@ -1,32 +1,14 @@
 """File > Export > Mocap Camera Rig: the Blender rig cameras -> Pose2Sim / anipose TOML.
 
-Thin: ``blender.cameras.read_rig`` (honours cameras moved or edited in Blender), then
-``core.calib_io.save_toml`` (atomic write).
+Thin: ``blender.rig_io.export_rig_file``: ``blender.cameras.read_rig`` (honours cameras moved
+or edited in Blender), then ``core.calib_io.save_toml`` (atomic write).
 """
-import os
-
 import bpy
 from bpy.props import StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from ..blender import cameras as rig_cameras
-from ..core import calib_io
+from ..blender.rig_io import export_rig_file, rig_objects
 from ..core.errors import MocapInputError
-from .import_rig import rig_collection_name, rig_objects
-
-
-def export_rig_file(scene, filepath, collection_name=None):
-    """Write ``scene``'s rig as TOML to ``filepath`` (atomic); returns the ``list[Camera]``
-    written.  Raises MocapInputError when the scene has no rig camera."""
-    if collection_name is None:
-        collection_name = rig_collection_name(scene)
-    objs = rig_cameras.find_rig_objects(scene, collection_name)
-    if not objs:
-        raise MocapInputError(f"scene {scene.name!r} has no rig camera to export "
-                              f"(collection {collection_name!r} is empty or missing)")
-    cams = rig_cameras.read_rig(objs, scene=scene)
-    calib_io.save_toml(cams, os.fspath(filepath))
-    return cams
 
 
 class MOCAP_OT_export_rig(bpy.types.Operator, ExportHelper):

@@ -20,9 +20,9 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..blender import cameras as rig_cameras
 from ..blender import footage as bfootage
+from ..blender.rig_io import rig_collection_name, rig_objects
 from ..core import video
 from ..core.errors import FootageError, MocapInputError
-from .import_rig import rig_collection_name, rig_objects
 
 
 def footage_paths(directory, filenames=()):

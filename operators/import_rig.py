@@ -1,8 +1,9 @@
 """File > Import > Mocap Camera Rig: a calibration file -> Blender cameras.
 
-Thin: ``core.calib_io.load_calibration`` reads the file (every check happens there,
-before the scene is touched), then ``blender.cameras.sync_rig`` creates or updates one
-camera object per calibrated camera (re-importing updates, never duplicates).
+Thin: ``blender.rig_io.import_rig_files``: ``core.calib_io.load_calibration`` reads the file
+(every check happens there, before the scene is touched), then ``blender.cameras.sync_rig``
+creates or updates one camera object per calibrated camera (re-importing updates, never
+duplicates).
 EasyMocap's ``intri.yml`` / ``extri.yml`` pair: pick either file, the other is found as a
 sibling (or give it as ``extra_filepath``).
 """
@@ -12,55 +13,10 @@ import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ..blender import cameras as rig_cameras
-from ..core import calib_io
+from ..blender.rig_io import import_rig_files
 from ..core.errors import MocapInputError
 
 CALIBRATION_EXTENSIONS = (".toml", ".yml", ".yaml", ".txt", ".xml")
-
-
-def import_rig_files(scene, filepath, extra=None, units="auto", image_size=None,
-                     collection_name=None):
-    """Load a calibration and sync it into ``scene``'s rig; returns the camera objects.
-
-    ``filepath`` calibration file, ``extra`` the other file of an EasyMocap pair (None:
-    sibling found automatically), ``units`` "auto" / "m" / "mm", ``image_size`` (w, h)
-    for formats that do not store it (EasyMocap) or None.  Raises MocapInputError (the
-    scene is then unchanged: everything is loaded and checked before the first change).
-    """
-    filepath = os.fspath(filepath)
-    if not os.path.isfile(filepath):
-        raise MocapInputError(f"calibration file {filepath!r} does not exist")
-    if extra is not None and not os.path.isfile(os.fspath(extra)):
-        raise MocapInputError(f"calibration file {os.fspath(extra)!r} does not exist")
-    cams = calib_io.load_calibration(filepath, extra=extra, units=units, image_size=image_size)
-    missing = [c.name for c in cams if c.size is None]
-    if missing:
-        raise MocapInputError(
-            f"{filepath}: no image size for camera(s) {missing} (this format does not store "
-            f"it): give the image width and height")
-    if collection_name is None:
-        collection_name = rig_collection_name(scene)
-    objs, coll = rig_cameras.sync_rig(scene, cams, collection_name=collection_name, return_collection=True)
-    settings = getattr(scene, "mocap", None)
-    if settings is not None:
-        settings.calibration_path = os.path.abspath(filepath)
-        # the collection's real name: Blender suffixes it (".001") when another scene of the
-        # file has a collection of that name
-        settings.rig_collection = coll.name
-    return objs
-
-
-def rig_collection_name(scene):
-    """The name of ``scene``'s rig collection (``scene.mocap.rig_collection``, else the default)."""
-    settings = getattr(scene, "mocap", None)
-    name = settings.rig_collection if settings is not None else ""
-    return name or rig_cameras.DEFAULT_COLLECTION
-
-
-def rig_objects(scene):
-    """The rig's camera objects in calibration order (empty list when no rig)."""
-    return rig_cameras.find_rig_objects(scene, rig_collection_name(scene))
 
 
 class MOCAP_OT_import_rig(bpy.types.Operator, ImportHelper):

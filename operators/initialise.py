@@ -26,7 +26,7 @@ from ..core.errors import MocapInputError
 from ..core.joints import REQUIRED_INIT_JOINTS
 from ..core.pipeline import load_init_joints
 from ..core.tracker import fit_pose_to_joints
-from .import_rig import rig_objects
+from ..blender.rig_io import rig_objects
 from .track import active_job, fit_frame, read_inputs, track_ready
 
 SOURCES = (

@@ -45,7 +45,7 @@ from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, learn
                              scaled_sources, take_config, track_loop, with_pixel_scale, working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
 from ..core.video import FrameSource, open_plate
-from .import_rig import rig_objects
+from ..blender.rig_io import rig_objects
 
 #: residuals that are not finite (no visible contour sample) are keyed as this (px)
 RESIDUAL_CAP_PX = 1000.0

@@ -13,7 +13,7 @@ import bpy
 
 from ..blender import body_io
 from ..blender import footage as bfootage
-from ..operators.import_rig import rig_objects
+from ..blender.rig_io import rig_objects
 
 # Operators of the steps, by bl_idname (added by their own modules; drawn when registered).
 OP_IMPORT_RIG = "mocap.import_rig"

@@ -234,7 +234,7 @@ def test_triangulate_markers_with_distortion():
 
 def _add_markers(scene, take, frame, skip=()):
     from markerless_mocap.blender import joint_markers
-    from markerless_mocap.operators.import_rig import rig_objects
+    from markerless_mocap.blender.rig_io import rig_objects
     cams = {c.name: c for c in load_calibration(os.path.join(take, "calib.toml"))}
     gt = _gt_joints(take)
     for obj in rig_objects(scene):
@@ -250,7 +250,7 @@ def _add_markers(scene, take, frame, skip=()):
 def test_markers_triangulate_to_the_joints(take_scene, take):
     from markerless_mocap.blender import joint_markers
     from markerless_mocap.blender.cameras import read_rig
-    from markerless_mocap.operators.import_rig import rig_objects
+    from markerless_mocap.blender.rig_io import rig_objects
     scene = take_scene
     gt = _add_markers(scene, take, scene.frame_start, skip={("l_knee", "cam01"), ("l_knee", "cam02")})
     objs = rig_objects(scene)

@@ -127,7 +127,7 @@ def test_a_second_scene_gets_its_own_rig_collection(scene):
         n = len(bpy.data.collections)
         assert bpy.ops.mocap.import_rig(filepath=ANIPOSE_MM) == {'FINISHED'}
         assert len(bpy.data.collections) == n and second.mocap.rig_collection == name
-    from markerless_mocap.operators.import_rig import rig_objects
+    from markerless_mocap.blender.rig_io import rig_objects
     assert {o.name for o in rig_objects(second)}.isdisjoint(o.name for o in rig_objects(first))
     np.testing.assert_allclose(np.array(bpy.data.objects["cam01"].matrix_world.translation), loc)
 
@@ -177,8 +177,8 @@ def test_polls(scene):
 
 def test_functions_raise_mocap_errors(scene, addon, tmp_path):
     from markerless_mocap.core.errors import MocapInputError
-    from markerless_mocap.operators.export_rig import export_rig_file
-    from markerless_mocap.operators.import_rig import import_rig_files
+    from markerless_mocap.blender.rig_io import export_rig_file
+    from markerless_mocap.blender.rig_io import import_rig_files
     with pytest.raises(MocapInputError, match="no rig camera"):
         export_rig_file(scene, tmp_path / "x.toml")
     with pytest.raises(MocapInputError, match="missing_rotation.toml"):
