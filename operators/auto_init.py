@@ -1,7 +1,7 @@
 """Automatic Start: find, orient, pose and size the actor on the current frame from the
 silhouettes alone (``mocap.auto_initialise``), the button for ``--init auto``.
 
-Reads the rig and footage of the scene (``operators.track.read_inputs``), computes the
+Reads the rig and footage of the scene (``blender.take_inputs.read_inputs``), computes the
 frame's silhouettes and edges (``core.pipeline.observe``, background from each camera's
 plate if it has one, else learnt from the footage) and runs
 ``core.autoinit.auto_initialise``: visual hull, orientation search of a generic A-pose
@@ -24,11 +24,12 @@ from bpy.props import BoolProperty
 
 from ..blender import armature
 from ..blender import body_io
+from ..blender.op_helpers import build_in_object_mode, replace_body_property
+from ..blender.take_inputs import footage_ready, frame_observations, read_inputs, tracker_config
+from ..blender.track_job import active_job
 from ..core.autoinit import auto_initialise, describe_start
 from ..core.errors import MocapInputError
 from ..core.pipeline import with_pixel_scale
-from .build_body import build_in_object_mode, replace_body_property
-from .track import active_job, footage_ready, frame_observations, read_inputs, tracker_config
 
 
 def auto_start(scene, frame=None, replace=False, use_body=False):

@@ -26,11 +26,11 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..blender import armature
 from ..blender import body_io
+from ..blender.op_helpers import build_in_object_mode, replace_body_property
+from ..blender.track_job import active_job
 from ..core import body as bd
 from ..core.errors import MocapInputError
 from ..core.sizing import load_body_model, save_body_model
-from .build_body import build_in_object_mode, replace_body_property
-from .track import active_job
 
 ASSET_TAG = "mocap body"
 

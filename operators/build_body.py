@@ -15,11 +15,12 @@ Cone sizes live on the bones (custom property ``mocap_cones``: ``a``, ``b``, ``t
 (and Track uses the edited sizes).
 """
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, StringProperty
 
 from ..blender import armature
 from ..blender import body_io
 from ..blender import cameras as rig_cameras
+from ..blender.op_helpers import build_in_object_mode, replace_body_property
 from ..blender.rig_io import rig_objects
 from ..core import body as bd
 from ..core import skeleton as sk
@@ -88,31 +89,6 @@ def build_body(scene, model=None, height=1.75, proportions='AUTO', filepath="", 
     scene.mocap.body_object = obj
     scene.mocap.initialised = False
     return obj, source
-
-
-def replace_body_property():
-    """The ``replace`` option of the operators that build a body armature (the contract of
-    :func:`build_in_object_mode`)."""
-    return BoolProperty(name="Replace", default=False,
-                        description="Replace the scene's body armature (else a new one is built "
-                                    "and the old one kept)")
-
-
-def build_in_object_mode(op, context, build):
-    """The shared ``execute`` of the operators that build a new body armature (``op.replace``
-    says whether the scene's body is replaced): object mode, then ``build()``; a
-    MocapInputError is reported on ``op``.  Returns ``(build()'s result, note)`` -- note
-    says which body was kept, "" when none -- or ``(None, None)`` after an error."""
-    old = context.scene.mocap.body_object
-    try:
-        if context.mode != 'OBJECT':
-            bpy.ops.object.mode_set(mode='OBJECT')
-        result = build()
-    except MocapInputError as e:      # FootageError is one
-        op.report({'ERROR'}, str(e))
-        return None, None
-    return result, (f" ({old.name} kept: tick Replace to rebuild it instead)"
-                    if old is not None and not op.replace else "")
 
 
 class MOCAP_OT_build_body(bpy.types.Operator):

@@ -22,12 +22,13 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from ..blender import body_io
 from ..blender import joint_markers
+from ..blender.rig_io import rig_objects
+from ..blender.take_inputs import fit_frame, read_inputs, track_ready
+from ..blender.track_job import active_job
 from ..core.errors import MocapInputError
 from ..core.joints import REQUIRED_INIT_JOINTS
 from ..core.pipeline import load_init_joints
 from ..core.tracker import fit_pose_to_joints
-from ..blender.rig_io import rig_objects
-from .track import active_job, fit_frame, read_inputs, track_ready
 
 SOURCES = (
     ('ARMATURE', "Armature Pose", "The armature as posed on the current frame"),

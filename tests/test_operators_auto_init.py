@@ -35,7 +35,7 @@ def test_automatic_start_builds_and_initialises_a_body(loaded, take):
     from markerless_mocap.core import skeleton as sk
     from markerless_mocap.core.joints import LIMB_JOINTS, TRC_JOINTS
     from markerless_mocap.core.trc import read_trc
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender.take_inputs import track_ready
     scene = loaded
     scene.frame_set(scene.frame_start)
     assert bpy.ops.mocap.build_body(proportions='HEIGHT') == {'FINISHED'}
@@ -54,7 +54,7 @@ def test_automatic_start_builds_and_initialises_a_body(loaded, take):
     gt = read_trc(os.path.join(take, "gt", "joints.trc"))["positions"][0]
     ii = [TRC_JOINTS.index(n) for n in LIMB_JOINTS]
     assert np.linalg.norm(E[ii] - gt[ii], axis=1).mean() < 0.06
-    ok, why = T.track_ready(scene)                   # Track can run from it
+    ok, why = track_ready(scene)                   # Track can run from it
     assert ok, why
 
 

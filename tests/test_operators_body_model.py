@@ -103,7 +103,7 @@ def test_body_asset_reused_in_another_file(scene, tmp_path):
 
 def test_track_keeps_the_cones_of_a_kept_body(take_scene, take):
     from markerless_mocap.blender import body_io
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender import track_job as T
     scene = take_scene
     init = os.path.join(take, "gt", "init_joints.json")
     assert bpy.ops.mocap.build_body(proportions='FILE', filepath=init) == {'FINISHED'}

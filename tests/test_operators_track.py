@@ -75,7 +75,7 @@ def test_track_keys_every_frame_new_action_per_run_and_reload(ready, tmp_path):
     _check_track_action(scene, obj, first, frames)
     assert list(first["mocap_frames"]) == frames
     lost = list(first["mocap_lost"])
-    from markerless_mocap.operators.track import frame_ranges_text
+    from markerless_mocap.blender.track_job import frame_ranges_text
     assert scene.mocap.lost_frames == frame_ranges_text(lost)
     # re-track: a second action, the first kept intact
     from markerless_mocap.blender.anim_export import action_fcurves   # legacy or layered
@@ -104,7 +104,7 @@ def test_track_keys_every_frame_new_action_per_run_and_reload(ready, tmp_path):
 
 
 def test_cancel_keeps_the_frames_tracked_so_far(ready):
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender import track_job as T
     scene = ready
     obj = scene.mocap.body_object
     before = obj.animation_data.action
@@ -136,7 +136,7 @@ def test_cancel_keeps_the_frames_tracked_so_far(ready):
 
 
 def test_worker_error_is_reported_and_keeps_frames(ready):
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender import track_job as T
     scene = ready
     job = T.make_job(scene)
     job.inputs.offsets[1] = 2            # camera 2 runs out of footage on the third frame
@@ -150,7 +150,8 @@ def test_worker_error_is_reported_and_keeps_frames(ready):
 
 
 def test_poll_messages(scene, take):
-    from markerless_mocap.operators.track import track_ready, scene_frames_to_track, read_inputs
+    from markerless_mocap.blender.take_inputs import read_inputs, track_ready
+    from markerless_mocap.blender.track_job import scene_frames_to_track
     assert track_ready(scene) == (False, "Import a camera rig first")
     assert not bpy.ops.mocap.track.poll()
     assert bpy.ops.mocap.import_rig(filepath=os.path.join(take, "calib.toml")) == {'FINISHED'}
@@ -185,7 +186,7 @@ def test_poll_messages(scene, take):
 
 
 def test_frame_ranges_text():
-    from markerless_mocap.operators.track import frame_ranges_text
+    from markerless_mocap.blender.track_job import frame_ranges_text
     assert frame_ranges_text([]) == ""
     assert frame_ranges_text([40, 12, 13, 14, 15]) == "12-15, 40"
     assert frame_ranges_text([3, 5]) == "3, 5"
@@ -212,7 +213,7 @@ def test_track_writes_the_sized_cones_back_to_the_armature(ready):
 def test_track_panel_switches_reach_the_tracker(ready):
     """The Track panel's robustness switches (scene.mocap) become the job's TrackerConfig,
     with the footage's frame rate; the panel draws them."""
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender import track_job as T
     scene = ready
     m = scene.mocap
     assert T.make_job(scene).config.collisions and not T.make_job(scene).config.particle_filters
@@ -245,7 +246,7 @@ def test_a_lost_first_frame_without_plates_is_reported(ready):
     background and the first frame is lost; with the prior (the default, as on the
     command line) the first fit's residual is much lower (100 -> 11 px; on this
     200x150 take the frame is still flagged lost)."""
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender import track_job as T
     job = T.make_job(ready, ready.frame_start, ready.frame_start)
     assert any(p is not None for p in job.inputs.plates)     # the studio layout's plates were found
     job.start()
@@ -275,7 +276,7 @@ def test_blender_tracks_like_the_command_line(ready):
     (pixel tolerances, frame rate, tolerated rest-pose overlaps) and give the same poses."""
     from markerless_mocap.core import pipeline as pl
     from markerless_mocap.core.video import FrameSource
-    from markerless_mocap.operators import track as T
+    from markerless_mocap.blender import track_job as T
     scene = ready
     frames = [scene.frame_start, scene.frame_start + 1, scene.frame_start + 2]
     job = T.make_job(scene, frames[0], frames[-1])
@@ -295,14 +296,14 @@ def test_blender_tracks_like_the_command_line(ready):
         for s in sources + [p for p in plates if p is not None]:
             s.close()
     state = out[-1][0]
-    assert state.config == T.take_config(job.config, inp.work_cameras, sources)
+    assert state.config == pl.take_config(job.config, inp.work_cameras, sources)
     for pose_b, conf_b, (_, _, res, _) in zip(job.poses, job.confidence, out):
         np.testing.assert_allclose(pose_b.as_vector(), res.pose.as_vector(), atol=1e-9)
         np.testing.assert_allclose(conf_b, res.joint_confidence, atol=1e-12)
 
 
 def test_progress_text_says_frames_per_second_and_time_left(addon):
-    from markerless_mocap.operators.track import progress_text
+    from markerless_mocap.blender.track_job import progress_text
     t = progress_text(12, 100, 30.0, 3.14159)
     assert t.startswith("Mocap: tracked 12/100 frames, 0.40 frames/s, 3 min 40 s left, residual 3.14 px")
     assert "ESC to stop" in t

@@ -1,0 +1,248 @@
+"""The Track job (``mocap.track``): fit the body to every frame of the take in a worker thread.
+
+Main thread / worker split.  :func:`make_job` reads everything it needs from Blender on
+the main thread (``blender.take_inputs.read_inputs``: rig cameras, footage paths and
+offsets, plates; the body's skeleton and cones, the initialised pose) into a
+:class:`TrackJob`; the worker thread only runs numpy / OpenCV
+(``blender.take_inputs.track_take``) and puts one item per frame on a ``queue.Queue``,
+which the main thread drains (``TrackJob.drain``).  On finish or cancel
+:func:`finish_job` keys every frame tracked so far (bulk F-curve writes,
+``blender.anim_export.key_body``) in a NEW action (the artist's action is kept), with the
+per-frame residual as the animated custom property ``mocap_residual`` and each joint's
+confidence (``core.confidence``) as ``mocap_confidence`` on the bone it drives.
+
+The first tracked frame is fitted hierarchically from the initialised pose
+(``Tracker.initialise``), the next ones from the prediction.
+"""
+import dataclasses
+import queue
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from ..core import skeleton as sk
+from ..core.errors import FootageError, MocapInputError
+from ..core.joints import TRC_JOINTS
+from . import anim_export, armature
+from . import body_io
+from .take_inputs import TakeInputs, read_inputs, track_take, tracker_config
+
+#: residuals that are not finite (no visible contour sample) are keyed as this (px)
+RESIDUAL_CAP_PX = 1000.0
+
+
+def frame_ranges_text(frames):
+    """``[12, 13, 14, 15, 40]`` -> ``"12-15, 40"``."""
+    frames = sorted(int(f) for f in frames)
+    parts, i = [], 0
+    while i < len(frames):
+        j = i
+        while j + 1 < len(frames) and frames[j + 1] == frames[j] + 1:
+            j += 1
+        parts.append(str(frames[i]) if i == j else f"{frames[i]}-{frames[j]}")
+        i = j + 1
+    return ", ".join(parts)
+
+
+@dataclass
+class TrackJob:
+    """One tracking run.  ``run()`` is the worker body (no bpy); ``drain()`` (main thread)
+    moves the queued per-frame results into ``frames`` / ``poses`` / ``residuals`` /
+    ``lost``.  ``step_hook(job, n_done)`` (optional) is called on the worker after each
+    frame."""
+    inputs: TakeInputs
+    scene_frames: list
+    skel: object
+    body: object
+    pose0: object
+    object_name: str = ""
+    config: object = None
+    model_prior: bool = True       #: core.pipeline.track_loop's switch
+    segmenter: str = "auto"        #: core.pipeline.track_loop's switch (auto: without plates, when it can run)
+    step_hook: object = None
+    queue: object = field(default_factory=queue.Queue)
+    cancel_event: object = field(default_factory=threading.Event)
+    thread: object = None
+    frames: list = field(default_factory=list)
+    poses: list = field(default_factory=list)
+    residuals: list = field(default_factory=list)
+    confidence: list = field(default_factory=list)  #: per frame, (15,) TRC_JOINTS confidence (NaN: none)
+    lost: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)   #: core.pipeline.start_warning's text, if any
+    error: object = None
+    done: bool = False
+    started: float = 0.0
+    sized_body: object = None      #: cones sized to the silhouettes on the first frame
+
+    @property
+    def total(self):
+        return len(self.scene_frames)
+
+    @property
+    def cancelled(self):
+        return self.cancel_event.is_set()
+
+    def run(self):
+        """Worker body: track and queue ``("frame", f, pose, residual, lost, joint confidence
+        (15,) or None)`` items, then
+        ``("error", exception, traceback text)`` if something failed, then ``("done",)``."""
+        self.started = time.perf_counter()
+        try:
+            for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
+                                               self.pose0, self.config, self.cancel_event,
+                                               self.model_prior, self.segmenter):
+                if len(state.frames) == 1 and state.body is not self.body:
+                    self.queue.put(("body", state.body))
+                if len(state.frames) == 1:
+                    for w in state.warnings:
+                        self.queue.put(("warning", w))
+                self.queue.put(("frame", f, res.pose, float(res.residual_px), bool(res.lost),
+                                res.joint_confidence))
+                if self.step_hook is not None:
+                    self.step_hook(self, len(state.frames))
+        except Exception as e:     # reported on the main thread
+            self.queue.put(("error", e, traceback.format_exc()))
+        finally:
+            self.queue.put(("done",))
+
+    def start(self):
+        self.thread = threading.Thread(target=self.run, name="mocap-track", daemon=True)
+        self.thread.start()
+        return self
+
+    def cancel(self):
+        self.cancel_event.set()
+
+    def drain(self):
+        """Consume the queue (never blocks); returns the number of new frames."""
+        n = 0
+        while True:
+            try:
+                item = self.queue.get_nowait()
+            except queue.Empty:
+                return n
+            if item[0] == "frame":
+                _, f, pose, r, lost, conf = item
+                self.frames.append(f)
+                self.poses.append(pose)
+                self.residuals.append(r)
+                self.confidence.append(np.full(len(TRC_JOINTS), np.nan) if conf is None
+                                       else np.asarray(conf, float))
+                if lost:
+                    self.lost.append(f)
+                n += 1
+            elif item[0] == "body":
+                self.sized_body = item[1]
+            elif item[0] == "warning":
+                self.warnings.append(item[1])
+            elif item[0] == "error":
+                self.error = (item[1], item[2])
+            else:
+                self.done = True
+
+    def wait(self, timeout=None):
+        if self.thread is not None:
+            self.thread.join(timeout)
+        self.drain()
+
+
+def scene_frames_to_track(scene, inputs, frame_start=None, frame_end=None):
+    """Scene frames to track: ``frame_start..frame_end`` when given, else the footage's
+    frames (``scene.mocap.frame_range_source == 'FOOTAGE'``) or the scene's range, clipped
+    to the frames every camera has footage for.  Raises FootageError when a requested frame
+    has no footage."""
+    valid = inputs.valid_frames()
+    if frame_start is not None or frame_end is not None:
+        a = scene.frame_start if frame_start is None else int(frame_start)
+        b = scene.frame_end if frame_end is None else int(frame_end)
+        if a > b:
+            raise MocapInputError(f"frame range {a}-{b} is empty")
+        bad = [f for f in (a, b) if f not in valid]
+        if bad:
+            raise FootageError(f"frame {bad[0]} has no footage in every camera "
+                               f"(frames {valid.start}-{valid.stop - 1} have)")
+        return list(range(a, b + 1))
+    if scene.mocap.frame_range_source == 'SCENE':
+        frames = [f for f in range(scene.frame_start, scene.frame_end + 1) if f in valid]
+    else:
+        frames = list(valid)
+    if not frames:
+        raise FootageError("no frame of the range has footage in every camera")
+    return frames
+
+
+def make_job(scene, frame_start=None, frame_end=None, config=None):
+    """A :class:`TrackJob` for ``scene`` (main thread: reads the body, rig and footage)."""
+    obj = scene.mocap.body_object
+    if obj is None:
+        raise MocapInputError("no body: build the body first")
+    if not scene.mocap.initialised or "mocap_init_pose" not in obj:
+        raise MocapInputError(f"body {obj.name!r} is not initialised: run Initialise first")
+    skel, body, _ = body_io.read_model(obj)
+    pose0 = sk.Pose.from_vector(np.array(obj["mocap_init_pose"], float))
+    inputs = read_inputs(scene)
+    frames = scene_frames_to_track(scene, inputs, frame_start, frame_end)
+    if config is None:
+        config = tracker_config(scene.mocap)
+        if obj.get(body_io.KEEP_SIZES):      # this actor's model: its cones stay as they are
+            config = dataclasses.replace(config, size_from_silhouettes=False)
+    return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config)
+
+
+def finish_job(scene, job):
+    """Key every frame tracked so far on the body (new action), update ``scene.mocap``.
+    Returns the new action (None when no frame was tracked).  Main thread."""
+    job.drain()
+    m = scene.mocap
+    obj = bpy.data.objects.get(job.object_name) or m.body_object
+    m.tracked_frames = len(job.frames)
+    m.lost_frames = frame_ranges_text(job.lost)
+    if not job.frames:
+        m.last_residual = -1.0
+        return None
+    res = np.asarray(job.residuals, float)
+    res = np.where(np.isfinite(res), np.minimum(res, RESIDUAL_CAP_PX), RESIDUAL_CAP_PX)
+    m.last_residual = float(res[-1])
+    order = np.argsort(job.frames, kind="stable")
+    frames = [job.frames[i] for i in order]
+    poses = [job.poses[i] for i in order]
+    # armature.key_poses calls anim_utils.action_ensure_channelbag_for_slot, which bpy 4.5
+    # lacks: key through blender.anim_export (same channels, same bulk writes, 4.2-5.x).
+    act = anim_export.key_body(obj, job.skel, poses, frames, action_name=f"{obj.name} track")
+    obj["mocap_residual"] = float(res[order][0])
+    anim_export.write_curve(anim_export.ensure_fcurves(act, obj), '["mocap_residual"]', 0,
+                            np.asarray(frames, float), res[order], group="Mocap")
+    if len(job.confidence) == len(job.frames):
+        anim_export.key_confidence(obj, act, frames, np.array(job.confidence, float)[order])
+    if job.sized_body is not None:
+        # the cone sizes the fit used (sized to the silhouettes) go back on the bones and meshes
+        armature.store_body(obj, job.sized_body)
+        body_io.update_cone_meshes(obj)
+    act["mocap_frames"] = [int(f) for f in frames]
+    act["mocap_lost"] = [int(f) for f in sorted(job.lost)]
+    return act
+
+
+_ACTIVE = {"job": None}
+
+
+def active_job():
+    """The job of the running modal Track operator, or None."""
+    return _ACTIVE["job"]
+
+
+def progress_text(done, total, elapsed_s, residual_px):
+    """The status bar's line while a take is tracked: frames done of ``total``, frames per
+    second so far (the first frame's start included), time left at that rate, the last
+    residual."""
+    text = f"Mocap: tracked {done}/{total} frames"
+    if done > 0 and elapsed_s > 0:
+        rate = done / elapsed_s
+        left = max(0, total - done) / rate
+        mins, secs = divmod(int(round(left)), 60)
+        text += f", {rate:.2f} frames/s, " + (f"{mins} min {secs:02d} s" if mins else f"{secs} s") + " left"
+    return text + f", residual {residual_px:.2f} px (ESC to stop)"
