@@ -30,6 +30,7 @@ OPERATOR_NAMES = (
     "retarget",
     "bone_map",
     "export_anim",
+    "stop_job",
 )
 OPERATOR_MODULES = tuple(importlib.import_module("." + name, __package__ + ".operators")
                          for name in OPERATOR_NAMES)

@@ -4,8 +4,8 @@ Main thread / worker split.  :func:`make_job` reads everything it needs from Ble
 the main thread (``blender.take_inputs.read_inputs``: rig cameras, footage paths and
 offsets, plates; the body's skeleton and cones, the initialised pose) into a
 :class:`TrackJob`; the worker thread only runs numpy / OpenCV
-(``blender.take_inputs.track_take``) and puts one item per frame on a ``queue.Queue``,
-which the main thread drains (``TrackJob.drain``).  On finish or cancel
+(``blender.take_inputs.track_take``) and posts one item per frame on the job's queue,
+which the main thread drains (``TrackJob.drain``, ``blender.jobs``).  On finish or cancel
 :func:`finish_job` keys every frame tracked so far (bulk F-curve writes,
 ``blender.anim_export.key_body``) in a NEW action (the artist's action is kept), with the
 per-frame residual as the animated custom property ``mocap_residual`` and each joint's
@@ -15,10 +15,7 @@ The first tracked frame is fitted hierarchically from the initialised pose
 (``Tracker.initialise``), the next ones from the prediction.
 """
 import dataclasses
-import queue
-import threading
 import time
-import traceback
 from dataclasses import dataclass, field
 
 import bpy
@@ -29,6 +26,7 @@ from ..core.errors import FootageError, MocapInputError
 from ..core.joints import TRC_JOINTS
 from . import anim_export, armature
 from . import body_io
+from .jobs import Job
 from .take_inputs import TakeInputs, read_inputs, track_take, tracker_config
 
 #: residuals that are not finite (no visible contour sample) are keyed as this (px)
@@ -48,12 +46,14 @@ def frame_ranges_text(frames):
     return ", ".join(parts)
 
 
-@dataclass
-class TrackJob:
-    """One tracking run.  ``run()`` is the worker body (no bpy); ``drain()`` (main thread)
-    moves the queued per-frame results into ``frames`` / ``poses`` / ``residuals`` /
-    ``lost``.  ``step_hook(job, n_done)`` (optional) is called on the worker after each
-    frame."""
+@dataclass(eq=False)
+class TrackJob(Job):
+    """One tracking run, a thread job (``blender.jobs``).  :meth:`work` is the worker body
+    (no bpy); :meth:`drain` (main thread) moves the queued per-frame results into
+    ``frames`` / ``poses`` / ``residuals`` / ``lost``.  ``step_hook(job, n_done)``
+    (optional) is called on the worker after each frame.  Cancelling stops the tracker
+    between frames (``core.pipeline.track_loop``'s ``cancel``); the frames tracked so far
+    stay."""
     inputs: TakeInputs
     scene_frames: list
     skel: object
@@ -64,90 +64,66 @@ class TrackJob:
     model_prior: bool = True       #: core.pipeline.track_loop's switch
     segmenter: str = "auto"        #: core.pipeline.track_loop's switch (auto: without plates, when it can run)
     step_hook: object = None
-    queue: object = field(default_factory=queue.Queue)
-    cancel_event: object = field(default_factory=threading.Event)
-    thread: object = None
+    scene_name: str = ""
+    label: str = "Tracking"
     frames: list = field(default_factory=list)
     poses: list = field(default_factory=list)
     residuals: list = field(default_factory=list)
     confidence: list = field(default_factory=list)  #: per frame, (15,) TRC_JOINTS confidence (NaN: none)
     lost: list = field(default_factory=list)
     warnings: list = field(default_factory=list)   #: core.pipeline.start_warning's text, if any
-    error: object = None
-    done: bool = False
-    started: float = 0.0
     sized_body: object = None      #: cones sized to the silhouettes on the first frame
+    last_residual: float = -1.0    #: of the last frame drained, capped (the panel's figure)
+
+    def __post_init__(self):
+        self._work = None
+        self._init_job()
 
     @property
     def total(self):
         return len(self.scene_frames)
 
-    @property
-    def cancelled(self):
-        return self.cancel_event.is_set()
+    def work(self):
+        """Worker body: track and post ``("frame", f, pose, residual, lost, joint confidence
+        (15,) or None)`` items (``("body", sized body)`` and ``("warning", text)`` after the
+        first frame)."""
+        for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
+                                           self.pose0, self.config, self.cancel_event,
+                                           self.model_prior, self.segmenter):
+            if len(state.frames) == 1 and state.body is not self.body:
+                self.post(("body", state.body))
+            if len(state.frames) == 1:
+                for w in state.warnings:
+                    self.post(("warning", w))
+            self.post(("frame", f, res.pose, float(res.residual_px), bool(res.lost), res.joint_confidence))
+            if self.step_hook is not None:
+                self.step_hook(self, len(state.frames))
 
-    def run(self):
-        """Worker body: track and queue ``("frame", f, pose, residual, lost, joint confidence
-        (15,) or None)`` items, then
-        ``("error", exception, traceback text)`` if something failed, then ``("done",)``."""
-        self.started = time.perf_counter()
-        try:
-            for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
-                                               self.pose0, self.config, self.cancel_event,
-                                               self.model_prior, self.segmenter):
-                if len(state.frames) == 1 and state.body is not self.body:
-                    self.queue.put(("body", state.body))
-                if len(state.frames) == 1:
-                    for w in state.warnings:
-                        self.queue.put(("warning", w))
-                self.queue.put(("frame", f, res.pose, float(res.residual_px), bool(res.lost),
-                                res.joint_confidence))
-                if self.step_hook is not None:
-                    self.step_hook(self, len(state.frames))
-        except Exception as e:     # reported on the main thread
-            self.queue.put(("error", e, traceback.format_exc()))
-        finally:
-            self.queue.put(("done",))
+    def on_item(self, item):
+        if item[0] == "frame":
+            _, f, pose, r, lost, conf = item
+            self.frames.append(f)
+            self.poses.append(pose)
+            self.residuals.append(r)
+            self.confidence.append(np.full(len(TRC_JOINTS), np.nan) if conf is None
+                                   else np.asarray(conf, float))
+            if lost:
+                self.lost.append(f)
+            self.last_residual = float(r) if np.isfinite(r) else RESIDUAL_CAP_PX
+            self.fraction = len(self.frames) / max(1, self.total)
+            self.text = f"{len(self.frames)}/{self.total} frames"
+            return 1
+        if item[0] == "body":
+            self.sized_body = item[1]
+        elif item[0] == "warning":
+            self.warnings.append(item[1])
+        else:
+            return Job.on_item(self, item)
+        return 0
 
-    def start(self):
-        self.thread = threading.Thread(target=self.run, name="mocap-track", daemon=True)
-        self.thread.start()
-        return self
-
-    def cancel(self):
-        self.cancel_event.set()
-
-    def drain(self):
-        """Consume the queue (never blocks); returns the number of new frames."""
-        n = 0
-        while True:
-            try:
-                item = self.queue.get_nowait()
-            except queue.Empty:
-                return n
-            if item[0] == "frame":
-                _, f, pose, r, lost, conf = item
-                self.frames.append(f)
-                self.poses.append(pose)
-                self.residuals.append(r)
-                self.confidence.append(np.full(len(TRC_JOINTS), np.nan) if conf is None
-                                       else np.asarray(conf, float))
-                if lost:
-                    self.lost.append(f)
-                n += 1
-            elif item[0] == "body":
-                self.sized_body = item[1]
-            elif item[0] == "warning":
-                self.warnings.append(item[1])
-            elif item[0] == "error":
-                self.error = (item[1], item[2])
-            else:
-                self.done = True
-
-    def wait(self, timeout=None):
-        if self.thread is not None:
-            self.thread.join(timeout)
-        self.drain()
+    def status_text(self):
+        return progress_text(len(self.frames), self.total, time.perf_counter() - self.started,
+                             self.last_residual)
 
 
 def scene_frames_to_track(scene, inputs, frame_start=None, frame_end=None):
@@ -190,7 +166,8 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
         config = tracker_config(scene.mocap)
         if obj.get(body_io.KEEP_SIZES):      # this actor's model: its cones stay as they are
             config = dataclasses.replace(config, size_from_silhouettes=False)
-    return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config)
+    return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config,
+                    scene_name=scene.name)
 
 
 def finish_job(scene, job):
@@ -225,14 +202,6 @@ def finish_job(scene, job):
     act["mocap_frames"] = [int(f) for f in frames]
     act["mocap_lost"] = [int(f) for f in sorted(job.lost)]
     return act
-
-
-_ACTIVE = {"job": None}
-
-
-def active_job():
-    """The job of the running modal Track operator, or None."""
-    return _ACTIVE["job"]
 
 
 def progress_text(done, total, elapsed_s, residual_px):

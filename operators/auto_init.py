@@ -24,9 +24,9 @@ from bpy.props import BoolProperty
 
 from ..blender import armature
 from ..blender import body_io
+from ..blender.jobs import busy_message
 from ..blender.op_helpers import build_in_object_mode, replace_body_property
 from ..blender.take_inputs import footage_ready, frame_observations, read_inputs, tracker_config
-from ..blender.track_job import active_job
 from ..core.autoinit import auto_initialise, describe_start
 from ..core.errors import MocapInputError
 from ..core.pipeline import with_pixel_scale
@@ -92,8 +92,9 @@ class MOCAP_OT_auto_initialise(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if active_job() is not None:
-            cls.poll_message_set("Tracking is running")
+        busy = busy_message()
+        if busy:
+            cls.poll_message_set(busy)
             return False
         if getattr(context.scene, "mocap", None) is None:
             cls.poll_message_set("Add-on settings missing")

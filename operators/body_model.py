@@ -26,8 +26,8 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..blender import armature
 from ..blender import body_io
+from ..blender.jobs import busy_message
 from ..blender.op_helpers import build_in_object_mode, replace_body_property
-from ..blender.track_job import active_job
 from ..core import body as bd
 from ..core.errors import MocapInputError
 from ..core.sizing import load_body_model, save_body_model
@@ -90,8 +90,9 @@ def mark_asset(scene):
 
 
 def _poll_body(cls, context):
-    if active_job() is not None:
-        cls.poll_message_set("Tracking is running")
+    busy = busy_message()
+    if busy:
+        cls.poll_message_set(busy)
         return False
     obj = getattr(getattr(context.scene, "mocap", None), "body_object", None)
     if not body_io.is_body(obj):
@@ -146,8 +147,9 @@ class MOCAP_OT_load_body_model(bpy.types.Operator, ImportHelper):
         if getattr(context.scene, "mocap", None) is None:
             cls.poll_message_set("Add-on settings missing")
             return False
-        if active_job() is not None:
-            cls.poll_message_set("Tracking is running")
+        busy = busy_message()
+        if busy:
+            cls.poll_message_set(busy)
             return False
         return True
 

@@ -22,9 +22,9 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from ..blender import body_io
 from ..blender import joint_markers
+from ..blender.jobs import busy_message
 from ..blender.rig_io import rig_objects
 from ..blender.take_inputs import fit_frame, read_inputs, track_ready
-from ..blender.track_job import active_job
 from ..core.errors import MocapInputError
 from ..core.joints import REQUIRED_INIT_JOINTS
 from ..core.pipeline import load_init_joints
@@ -102,8 +102,9 @@ class MOCAP_OT_initialise(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if active_job() is not None:
-            cls.poll_message_set("Tracking is running")
+        busy = busy_message()
+        if busy:
+            cls.poll_message_set(busy)
             return False
         scene = context.scene
         ok, why = track_ready(scene)

@@ -7,12 +7,14 @@ a button: :func:`operator_available` checks ``bpy.types`` for the registered cla
 (``mocap.track`` -> ``MOCAP_OT_track``), which is exact, unlike ``hasattr(bpy.ops...)``.
 
 The status functions (``*_status(scene) -> (ready, text)``) are plain functions so tests
-and other panels can use them.
+and other panels can use them.  While a long job runs (Track, Initialise, Automatic Start,
+Rehearse: ``blender.jobs.active_job``) the main panel shows its progress and a Stop button.
 """
 import bpy
 
 from ..blender import body_io
 from ..blender import footage as bfootage
+from ..blender.jobs import active_job
 from ..blender.rig_io import rig_objects
 
 # Operators of the steps, by bl_idname (added by their own modules; drawn when registered).
@@ -30,6 +32,7 @@ OP_CLEAN = "mocap.clean"
 OP_RETARGET = "mocap.retarget"
 OP_EXPORT_MOTION = "mocap.export_motion"
 OP_REHEARSE = "mocap.rehearse"
+OP_STOP_JOB = "mocap.stop_job"
 
 
 def operator_class_name(idname):
@@ -122,6 +125,23 @@ def export_status(scene):
     return True, "{} frames ready".format(m.tracked_frames)
 
 
+def draw_running_job(layout):
+    """The running job's progress bar and its Stop button (``blender.jobs.active_job``);
+    a step job (Rehearse: renders on the main thread, input is held between its steps) is
+    stopped with Esc.  Returns whether a job runs."""
+    job = active_job()
+    if job is None:
+        return False
+    box = layout.box()
+    box.progress(factor=float(job.fraction), type='BAR',
+                 text=f"{job.label}: {job.text}" if job.text else job.label)
+    if job.threaded:
+        operator_button(box, OP_STOP_JOB, "Stop", icon='CANCEL')
+    else:
+        box.label(text="Press Esc to stop", icon='CANCEL')
+    return True
+
+
 def _status_line(layout, ready, text):
     row = layout.row()
     row.alert = not ready
@@ -141,6 +161,7 @@ class MOCAP_PT_main(_MocapPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         scene = context.scene
+        draw_running_job(layout)
         steps = (("Rig", rig_status), ("Footage", footage_status), ("Body", body_status),
                  ("Initialise", initialise_status), ("Track", track_status))
         col = layout.column(align=True)

@@ -267,6 +267,10 @@ class StubLayout:
     def separator(self, **k):
         pass
 
+    def progress(self, text="", factor=0.0, type='BAR', **k):
+        assert 0.0 <= factor <= 1.0 and type in ('BAR', 'RING')
+        self.log.append(("progress", text))
+
 
 def _draw_all(addon, scene):
     from markerless_mocap.panels import main as panels

@@ -309,3 +309,49 @@ def test_progress_text_says_frames_per_second_and_time_left(addon):
     assert "ESC to stop" in t
     assert "left" not in progress_text(0, 100, 0.0, -1.0)
     assert progress_text(100, 100, 50.0, 2.0).startswith("Mocap: tracked 100/100 frames, 2.00 frames/s, 0 s left")
+
+
+def test_track_modal_shows_progress_and_the_stop_button_keeps_the_frames_tracked(ready, monkeypatch):
+    """The modal path (timer ticked by hand): the panel draws the running job with its Stop
+    button; Stop (mocap.stop_job) after the first frame ends the tracker before the second
+    and keys that one frame; the status bar said frames per second."""
+    import threading
+
+    from test_jobs import TIMER, Event, FakeContext, assert_ended, modal_operator, tick_until_done
+    from test_operators_footage import StubLayout
+    from markerless_mocap.blender import track_job
+    from markerless_mocap.operators import track as op_module
+    from markerless_mocap.panels import main as panels
+    scene = ready
+    obj = scene.mocap.body_object
+    reached, go = threading.Event(), threading.Event()
+
+    def hook(job, n):
+        if n == 1:
+            reached.set()
+            assert go.wait(120)
+
+    def make_job(*a, **k):
+        job = track_job.make_job(*a, **k)
+        job.step_hook = hook
+        return job
+    monkeypatch.setattr(op_module, "make_job", make_job)
+    op = modal_operator(op_module.MOCAP_OT_track, use_custom_range=False, frame_start=1, frame_end=1)
+    ctx = FakeContext(scene)
+    assert op.execute(ctx) == {'RUNNING_MODAL'}
+    assert reached.wait(300)
+    assert op.modal(ctx, Event('MOUSEMOVE')) == {'PASS_THROUGH'}
+    assert op.modal(ctx, TIMER) == {'RUNNING_MODAL'}
+    assert scene.mocap.tracked_frames == 1 and scene.mocap.last_residual >= 0
+    assert ctx.workspace.status[-1].startswith("Mocap: tracked 1/4 frames, ")
+    log = []
+    panels.MOCAP_PT_main.draw(type("P", (), {"layout": StubLayout(log)})(), type("Ctx", (), {"scene": scene})())
+    assert ("operator", "mocap.stop_job") in log and ("progress", "Tracking: 1/4 frames") in log
+    assert bpy.ops.mocap.stop_job() == {'FINISHED'}
+    go.set()
+    assert tick_until_done(op, ctx) == {'FINISHED'}
+    assert_ended(ctx)
+    job = op._job
+    assert job.cancelled and job.frames == [scene.frame_start]
+    assert list(obj.animation_data.action["mocap_frames"]) == [scene.frame_start]
+    assert any(m.startswith("Stopped after 1 of 4 frames") for _, m in op.reports)
