@@ -133,12 +133,18 @@ def _backgrounds(inputs, sources, plates):
     return background_models(None if learnt_from_take(plates) else plates, sources, range(0, n))
 
 
-def frame_observations(inputs, scene_frame):
+def frame_observations(inputs, scene_frame, progress=None):
     """``(images, CameraObs list)`` of one scene frame (backgrounds from the plates, else
-    learnt from the footage); the footage is closed again.  Pure numpy / OpenCV (no bpy)."""
+    learnt from the footage); the footage is closed again.  Pure numpy / OpenCV (no bpy).
+    ``progress``: optional callable(fraction, message) between the steps (it may raise to
+    stop there: a job's cancel)."""
+    progress = progress or (lambda f, m: None)
+    progress(0.0, "opening the footage")
     sources, plates = inputs.open()
     try:
+        progress(0.1, "background models")
         bgs = _backgrounds(inputs, sources, plates)
+        progress(0.7, f"silhouettes of frame {scene_frame}")
         images = inputs.read_images(sources, scene_frame)
         return images, observe(images, inputs.work_cameras, bgs)
     finally:
@@ -146,11 +152,14 @@ def frame_observations(inputs, scene_frame):
             s.close()
 
 
-def fit_frame(inputs, scene_frame, skel, body, pose0, config=None):
+def fit_frame(inputs, scene_frame, skel, body, pose0, config=None, progress=None):
     """Hierarchical image fit (``Tracker.initialise``) of ``pose0`` on one scene frame.
-    Returns the tracker's FrameResult.  Pure numpy / OpenCV (no bpy)."""
-    _, obs = frame_observations(inputs, scene_frame)
-    return Tracker(skel, body, with_pixel_scale(config, inputs.work_cameras)).initialise(obs, pose0)
+    Returns the tracker's FrameResult.  Pure numpy / OpenCV (no bpy).  ``progress`` as
+    :func:`frame_observations`' (the observations take its first 40 %, the fit the rest)."""
+    progress = progress or (lambda f, m: None)
+    _, obs = frame_observations(inputs, scene_frame, lambda f, m: progress(0.4 * f, m))
+    tracker = Tracker(skel, body, with_pixel_scale(config, inputs.work_cameras))
+    return tracker.initialise(obs, pose0, progress=lambda f, m: progress(0.4 + 0.6 * f, m))
 
 
 def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None, model_prior=True,

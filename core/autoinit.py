@@ -195,12 +195,18 @@ def _hier_fit(tracker, obs, pose, levels, iters):
     return pose
 
 
-def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None):
+def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None,
+                       progress=None):
     """Fit the model at each yaw (root, then first hierarchy level), then the ``keep``
     best through the whole hierarchy.  Returns list of (score, med, frac, cov, yaw, pose),
-    best first (the first ``keep`` entries are the fully fitted ones)."""
+    best first (the first ``keep`` entries are the fully fitted ones).  ``progress``:
+    optional callable(fraction in [0, 1], message) before each fit (it may raise to stop
+    the search there)."""
+    progress = progress or (lambda f, m: None)
+    n_fits = max(1, len(yaws) + min(keep, len(yaws)))
     cand = []
-    for yaw in yaws:
+    for i, yaw in enumerate(yaws):
+        progress(i / n_fits, f"facing {np.degrees(yaw):.0f} deg")
         p = a_pose(tracker.skel, root_xy, floor, yaw)
         if start_angles is not None:
             p.angles = np.array(start_angles, float)
@@ -208,7 +214,8 @@ def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, star
         cand.append(score_fit(tracker, obs, p) + (float(yaw), p))
     cand.sort(key=lambda c: -c[0])
     full = []
-    for c in cand[:keep]:
+    for i, c in enumerate(cand[:keep]):
+        progress((len(yaws) + i) / n_fits, f"full fit facing {np.degrees(c[4]):.0f} deg")
         p = _hier_fit(tracker, obs, c[-1], HIERARCHY[1:], iters)
         full.append(score_fit(tracker, obs, p) + (c[4], p))
     full.sort(key=lambda c: -c[0])
@@ -398,7 +405,7 @@ MAX_MODEL_HEIGHT_MISMATCH = 0.10
 
 
 def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
-                    size=True, lengths=False, floor_contact=True, actor_model=None):
+                    size=True, lengths=False, floor_contact=True, actor_model=None, progress=None):
     """Find, orient, pose and size the actor from one frame.
 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
@@ -416,9 +423,14 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     pose facing a clearly different way (refitted with the sized model), or None -- a
     Pose, pop it before serialising the report.  Raises MocapInputError when it cannot
     start (see the module docstring).
+    progress : optional callable(fraction in [0, 1], message), called between the stages
+        (hull, each fit of the orientation search, sizing, floor contact, final fits); it
+        may raise to stop there (a job's cancel).  It changes nothing in the result.
     """
     t0 = time.perf_counter()
+    progress = progress or (lambda f, m: None)
     cfg = config or TrackerConfig()
+    progress(0.0, "visual hull")
     hull = visual_hull(cameras, [ob.sil for ob in obs])
     if hull["height"] < 0.8 or hull["height"] > 2.6:
         raise MocapInputError(f"automatic initialisation: the visual hull is {hull['height']:.2f} m tall "
@@ -439,7 +451,7 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     tracker = Tracker(skel, body, cfg)
     yaws = np.arange(n_yaws) * (2 * np.pi / n_yaws)
     res = orientation_search(tracker, obs, hull["root_xy"], hull["floor"], yaws, keep=keep,
-                             iters=cfg.init_iter)
+                             iters=cfg.init_iter, progress=lambda f, m: progress(0.05 + 0.65 * f, m))
     best = res[0]
     pose = best[-1]
     report = {"hull_height_m": hull["height"], "hull_floor_m": hull["floor"],
@@ -457,11 +469,13 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     report["score_margin"] = float(best[0] - other[0][0]) if other else None
     report["runner_up_yaw_deg"] = float(np.degrees(heading(other[0][-1]))) if other else None
     if size:
+        progress(0.7, "sizing the cones")
         frames = [(pose, obs, images if images is not None else [None] * len(obs))]
         body, poses, info = size_body(tracker, frames, rounds=1, colour=images is not None)
         pose = poses[0]
         report["sizing"] = {"silhouette_scales": {k: float(v[0]) for k, v in info["silhouette_scales"].items()}}
     if lengths:
+        progress(0.75, "segment lengths")
         skel, body, poses = refine_lengths(tracker, [obs], [pose])
         pose = poses[0]
         if size:
@@ -469,9 +483,13 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
             body, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
             pose = poses[0]
     if floor_contact:
+        progress(0.8, "legs to the floor")
         pose, dleg = legs_to_floor(tracker, obs, pose, hull["floor"])
         report["leg_length_change_m"] = dleg
+    progress(0.85, "final fit")
     pose = _hier_fit(tracker, obs, pose, (ALL,), cfg.init_iter)
+    if other:
+        progress(0.92, "the other facing")
     report["alternative"] = (_hier_fit(tracker, obs, other[0][-1], HIERARCHY[2:], cfg.init_iter)
                              if other else None)
     sc, med, frac, cov = score_fit(tracker, obs, pose)

@@ -326,7 +326,7 @@ class Tracker:
                                       rng=self.rng)
         return base.apply(x), info
 
-    def initialise(self, obs, pose, joints=None, images=None):
+    def initialise(self, obs, pose, joints=None, images=None, progress=None):
         """Hierarchical fit on the first frame, starting from ``pose`` (thesis fig 5.29-5.30):
         root only, then trunk and limb roots, then the rest.  ``joints`` (the init joints, if
         the user gave them) stay in the fit as a 3-D term, so the first pose honours them.
@@ -336,14 +336,27 @@ class Tracker:
         body is ``self.body`` from then on (frozen for the take).
 
         With ``particle_filters`` and the frame's ``images`` the hand, foot and head filters
-        learn their appearance on the fitted pose and start there."""
-        res = self._initialise(obs, pose, joints)
-        if self.cfg.size_from_silhouettes and any(ob.sil is not None for ob in obs):
+        learn their appearance on the fitted pose and start there.
+
+        ``progress``: optional callable(fraction in [0, 1], message), called before each
+        level of each pass; it may raise to stop the fit there (a job's cancel).  It changes
+        nothing in the fit."""
+        sizing = self.cfg.size_from_silhouettes and any(ob.sil is not None for ob in obs)
+        passes = 3 if sizing else 1
+        n = len(HIERARCHY)
+
+        def stage(p):        # pass p's step(level) callback for _initialise, or None
+            if progress is None:
+                return None
+            return lambda level: progress((p * n + level) / (passes * n),
+                                          f"fit level {level + 1}/{n}" + (f", sizing pass {p}" if p else ""))
+        res = self._initialise(obs, pose, joints, step=stage(0))
+        if sizing:
             from .sizing import silhouette_width_sizing
-            for _ in range(2):
+            for p in range(1, passes):
                 body, _ = silhouette_width_sizing(self.skel, self.body, [(res.pose, obs)])
                 self.set_body(body)
-                res = self._initialise(obs, res.pose, joints)
+                res = self._initialise(obs, res.pose, joints, step=stage(p))
         if self.cfg.particle_filters and images is not None:
             from .limb_filters import LimbFilters
             ev = self.evaluate(obs, res.pose)[3]
@@ -367,9 +380,11 @@ class Tracker:
             self.collisions = CollisionModel(self.body)
             self.tolerate_rest_overlaps(sk.Pose(np.eye(3), np.zeros(3), np.zeros(sk.N_ANGLES)))
 
-    def _initialise(self, obs, pose, joints=None):
+    def _initialise(self, obs, pose, joints=None, step=None):
         its = 0
-        for free in HIERARCHY:
+        for level, free in enumerate(HIERARCHY):
+            if step is not None:
+                step(level)
             pose, info = self.fit(obs, pose, free=free, iters=self.cfg.init_iter, prior_pose=pose,
                                   joints=joints)
             its += info["iterations"]
