@@ -1,7 +1,7 @@
 """What the operators that build a body armature share (``mocap.build_body``,
 ``mocap.load_body_model``, ``mocap.auto_initialise``): their ``replace`` option and their
 ``execute`` around the build (object mode, errors reported on the operator, which body was
-kept)."""
+kept); and object mode before a step reads or writes the body."""
 import bpy
 from bpy.props import BoolProperty
 
@@ -16,6 +16,12 @@ def replace_body_property():
                                     "and the old one kept)")
 
 
+def ensure_object_mode(context, modes=('OBJECT',)):
+    """Leave edit / paint modes for object mode unless ``context.mode`` is one of ``modes``."""
+    if context.mode not in modes:
+        bpy.ops.object.mode_set(mode='OBJECT')
+
+
 def build_in_object_mode(op, context, build):
     """The shared ``execute`` of the operators that build a new body armature (``op.replace``
     says whether the scene's body is replaced): object mode, then ``build()``; a
@@ -23,8 +29,7 @@ def build_in_object_mode(op, context, build):
     says which body was kept, "" when none -- or ``(None, None)`` after an error."""
     old = context.scene.mocap.body_object
     try:
-        if context.mode != 'OBJECT':
-            bpy.ops.object.mode_set(mode='OBJECT')
+        ensure_object_mode(context)
         result = build()
     except MocapInputError as e:      # FootageError is one
         op.report({'ERROR'}, str(e))

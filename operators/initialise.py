@@ -1,93 +1,23 @@
 """Initialise: the body's pose on one frame, before tracking (``mocap.initialise``).
 
-The starting pose comes from (``source``):
-
-* ``ARMATURE``: the armature as the artist posed it on the current frame (pose-bone
-  channels read back with ``blender.body_io.read_pose``, the inverse of the keying);
-* ``MARKERS``: Movie Clip tracks named after the joints (``l_knee`` ...) in at least two
-  cameras on the current frame, triangulated (``blender.joint_markers``), then the 44 DOF
-  fitted to them (``core.tracker.fit_pose_to_joints``);
-* ``FILE``: an init-joints JSON (``{"frame": 0, "units": "m", "joints": {...}}``); its
-  ``frame`` is the take frame (scene frame = scene start + frame), the scene jumps there.
-
-Then (``fit_images``) the hierarchical image fit on that frame (``Tracker.initialise`` on
-the frame's observations: background from the camera's plate if it has one, else learnt
-from the footage).  The result is keyed on that frame, stored on the armature
-(``mocap_init_frame`` / ``mocap_init_pose`` / ``mocap_init_residual``, read by Track) and
-``scene.mocap.initialised`` is set.
+Thin: ``blender.initialise_job.initialise_job`` reads the start pose (posed armature, joint
+markers or a joints file: see that module) and the frame's footage on the main thread;
+the image fit runs in the job's worker thread (``blender.jobs``: progress in the status
+bar, ESC or the panel's Stop button cancel it and nothing changes), and
+``blender.initialise_job.apply_initialise`` keys the pose and stores it for Track.  Under
+``bpy.app.background`` the same job runs blocking.
 """
 import bpy
-import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from ..blender import body_io
-from ..blender import joint_markers
-from ..blender.jobs import busy_message
-from ..blender.rig_io import rig_objects
-from ..blender.take_inputs import fit_frame, read_inputs, track_ready
+from ..blender.initialise_job import SOURCES, apply_initialise, initialise_job
+from ..blender.jobs import JobOperator, busy_message, job_scene, report_job_error
+from ..blender.op_helpers import ensure_object_mode
+from ..blender.take_inputs import track_ready
 from ..core.errors import MocapInputError
-from ..core.joints import REQUIRED_INIT_JOINTS
-from ..core.pipeline import load_init_joints
-from ..core.tracker import fit_pose_to_joints
-
-SOURCES = (
-    ('ARMATURE', "Armature Pose", "The armature as posed on the current frame"),
-    ('MARKERS', "Joint Markers", "Movie Clip tracks named after the joints, in two or more cameras"),
-    ('FILE', "Joints File", "Init-joints JSON file (joint centres on one frame)"),
-)
 
 
-def marker_joints(scene, frame, cameras):
-    """Triangulated joints from the markers on ``frame``; raises MocapInputError naming the
-    required joints that are not marked in two cameras."""
-    objs = rig_objects(scene)
-    joints, _rms = joint_markers.markers_joints(scene, objs, cameras, frame)
-    missing = [n for n in REQUIRED_INIT_JOINTS if n not in joints]
-    if missing:
-        raise MocapInputError(f"frame {frame}: joint markers missing (or in fewer than two cameras) for "
-                              f"{', '.join(missing)}: add Movie Clip tracks named after these joints")
-    return joints
-
-
-def initialise(scene, obj, source='ARMATURE', filepath="", fit_images=True, config=None):
-    """Initialise ``obj`` (a body armature) on one frame; returns ``(frame, pose, info)``
-    with ``info`` a dict (``joint_rms_m``, ``residual_px``, ``lost``).  Keys the pose."""
-    skel, body, _ = body_io.read_model(obj)
-    inputs = read_inputs(scene)
-    info = {"joint_rms_m": None, "residual_px": None, "lost": None}
-    if source == 'FILE':
-        if not filepath:
-            raise MocapInputError("initialise: choose an init-joints file")
-        f0, joints = load_init_joints(bpy.path.abspath(filepath), inputs.cameras)
-        frame = scene.frame_start + f0
-        scene.frame_set(frame)
-        pose, info["joint_rms_m"] = fit_pose_to_joints(skel, joints)
-    elif source == 'MARKERS':
-        frame = scene.frame_current
-        joints = marker_joints(scene, frame, inputs.cameras)
-        pose, info["joint_rms_m"] = fit_pose_to_joints(skel, joints)
-    elif source == 'ARMATURE':
-        frame = scene.frame_current
-        pose = body_io.read_pose(obj, skel)
-    else:
-        raise MocapInputError(f"initialise: unknown source {source!r}")
-    if frame not in inputs.valid_frames():
-        raise MocapInputError(f"initialise: frame {frame} has no footage in every camera")
-    if fit_images:
-        res = fit_frame(inputs, frame, skel, body, pose, config)
-        pose = res.pose
-        info["residual_px"], info["lost"] = float(res.residual_px), bool(res.lost)
-    body_io.apply_pose(obj, skel, pose)
-    body_io.key_current_pose(obj, frame)
-    obj["mocap_init_frame"] = int(frame)
-    obj["mocap_init_pose"] = [float(v) for v in pose.as_vector()]
-    obj["mocap_init_residual"] = -1.0 if info["residual_px"] is None else float(
-        min(info["residual_px"], 1e3) if np.isfinite(info["residual_px"]) else 1e3)
-    scene.mocap.initialised = True
-    return frame, pose, info
-
-
-class MOCAP_OT_initialise(bpy.types.Operator):
+class MOCAP_OT_initialise(JobOperator, bpy.types.Operator):
     """Initialise the body pose on one frame (from the posed armature, joint markers or a joints
     file), fitted to the images"""
 
@@ -118,15 +48,32 @@ class MOCAP_OT_initialise(bpy.types.Operator):
 
     def execute(self, context):
         scene = context.scene
-        obj = scene.mocap.body_object
         try:
-            if context.mode != 'OBJECT' and context.mode != 'POSE':
-                bpy.ops.object.mode_set(mode='OBJECT')
-            frame, _pose, info = initialise(scene, obj, self.source, self.filepath, self.fit_images)
+            ensure_object_mode(context, ('OBJECT', 'POSE'))
+            job = initialise_job(scene, scene.mocap.body_object, self.source, self.filepath, self.fit_images)
         except MocapInputError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        msg = f"Initialised {obj.name} on frame {frame}"
+        return self.run_job(context, job)
+
+    def job_done(self, context, job):
+        if job.cancelled:
+            self.report({'INFO'}, "Initialise stopped: nothing changed")
+            return {'CANCELLED'}
+        if job.error is not None:
+            report_job_error(self, job, "Initialise")
+            return {'CANCELLED'}
+        scene = job_scene(job, context)
+        pose, info = job.result
+        try:
+            ensure_object_mode(context, ('OBJECT', 'POSE'))   # the artist may have left it meanwhile
+            if scene is None:
+                raise MocapInputError(f"initialise: scene {job.scene_name!r} was deleted")
+            obj = apply_initialise(scene, job.inputs, pose, info)
+        except MocapInputError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        msg = f"Initialised {obj.name} on frame {job.inputs.frame}"
         if info["joint_rms_m"] is not None:
             msg += f", joints fitted to {1000 * info['joint_rms_m']:.0f} mm rms"
         if info["residual_px"] is not None:

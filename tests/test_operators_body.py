@@ -334,3 +334,42 @@ def test_initialise_from_file_fits_the_images(take_scene, take):
     assert 1e-3 < np.median(err) < 0.12
     with pytest.raises(RuntimeError, match="choose an init-joints file"):
         bpy.ops.mocap.initialise(source='FILE', filepath="")
+
+
+def test_initialise_modal_fits_as_blocking_and_a_cancel_changes_nothing(take_scene, take, monkeypatch):
+    """The modal path (the fit in the worker thread, the timer ticked by hand): stopped in
+    the middle of the image fit, the scene is as it was (no key, no stored pose, no jump to
+    the file's frame); run to the end, it stores the pose the blocking run stores."""
+    from test_jobs import ESC, FakeContext, StepGate, assert_ended, modal_operator, scene_state, tick_until_done
+    from markerless_mocap.operators.initialise import MOCAP_OT_initialise
+    scene = take_scene
+    init = _init_file(take)
+    assert bpy.ops.mocap.build_body(proportions='FILE', filepath=init) == {'FINISHED'}
+    obj = scene.mocap.body_object
+    scene.frame_set(scene.frame_start + 2)
+    before = scene_state(scene)
+    props = dict(source='FILE', filepath=init, fit_images=True)
+    # 1 joints, 2-4 the frame's observations, 5- the hierarchical fit's levels: held on its second
+    gate = StepGate(monkeypatch, 6)
+    op, ctx = modal_operator(MOCAP_OT_initialise, **props), FakeContext(scene)
+    assert op.execute(ctx) == {'RUNNING_MODAL'}
+    gate.wait()
+    assert gate.texts[-1].startswith("fit level 2/")
+    assert op.modal(ctx, ESC) == {'RUNNING_MODAL'}
+    gate.release()
+    assert tick_until_done(op, ctx) == {'CANCELLED'}
+    assert_ended(ctx)
+    assert scene_state(scene) == before and "mocap_init_pose" not in obj and not scene.mocap.initialised
+    monkeypatch.undo()
+    # to the end: what the blocking operator stores
+    op, ctx = modal_operator(MOCAP_OT_initialise, **props), FakeContext(scene)
+    assert op.execute(ctx) == {'RUNNING_MODAL'}
+    assert tick_until_done(op, ctx) == {'FINISHED'}
+    assert_ended(ctx)
+    modal = (list(obj["mocap_init_pose"]), obj["mocap_init_residual"], obj["mocap_init_frame"], scene.frame_current)
+    assert scene.mocap.initialised and modal[2] == modal[3] == scene.frame_start
+    assert any("Initialised" in m for _, m in op.reports)
+    scene.frame_set(scene.frame_start + 2)
+    assert bpy.ops.mocap.initialise(**props) == {'FINISHED'}
+    assert (list(obj["mocap_init_pose"]), obj["mocap_init_residual"], obj["mocap_init_frame"],
+            scene.frame_current) == modal
