@@ -95,3 +95,38 @@ def test_automatic_start_with_this_body_keeps_its_sizes(loaded, take, tmp_path):
     scene.mocap.body_object = None
     with pytest.raises(RuntimeError, match="Use Body Sizes needs a body armature"):
         bpy.ops.mocap.auto_initialise(use_body=True)
+
+
+def test_automatic_start_modal_finds_the_blocking_start_and_a_cancel_changes_nothing(loaded, monkeypatch):
+    """The modal path (the search in the worker thread, the timer ticked by hand): stopped in
+    the orientation search, no armature is built and nothing changes; run to the end, it
+    builds the start the blocking operator builds."""
+    from test_jobs import ESC, FakeContext, StepGate, assert_ended, modal_operator, scene_state, tick_until_done
+    from markerless_mocap.operators.auto_init import MOCAP_OT_auto_initialise
+    scene = loaded
+    scene.frame_set(scene.frame_start)
+    before = scene_state(scene)
+    # 1-3 the frame's observations, 4 the visual hull, 5- the fits of the orientation search
+    gate = StepGate(monkeypatch, 7)
+    op, ctx = modal_operator(MOCAP_OT_auto_initialise, replace=False, use_body=False), FakeContext(scene)
+    assert op.execute(ctx) == {'RUNNING_MODAL'}
+    gate.wait()
+    assert gate.texts[-1].startswith("facing ")
+    assert op.modal(ctx, ESC) == {'RUNNING_MODAL'}
+    gate.release()
+    assert tick_until_done(op, ctx) == {'CANCELLED'}
+    assert_ended(ctx)
+    assert scene_state(scene) == before and scene.mocap.body_object is None
+    monkeypatch.undo()
+    assert bpy.ops.mocap.auto_initialise() == {'FINISHED'}
+    blocking = scene.mocap.body_object
+    op, ctx = modal_operator(MOCAP_OT_auto_initialise, replace=False, use_body=False), FakeContext(scene)
+    assert op.execute(ctx) == {'RUNNING_MODAL'}
+    assert tick_until_done(op, ctx) == {'FINISHED'}
+    assert_ended(ctx)
+    obj = scene.mocap.body_object
+    assert obj is not blocking and obj["mocap_init_frame"] == blocking["mocap_init_frame"]
+    assert list(obj["mocap_init_pose"]) == list(blocking["mocap_init_pose"])
+    rep, rep0 = json.loads(obj["mocap_auto_init"]), json.loads(blocking["mocap_auto_init"])
+    rep.pop("seconds"), rep0.pop("seconds")
+    assert rep == rep0
