@@ -1,15 +1,20 @@
 """Mocap > Rehearse: render a synthetic studio take through the scene's rig cameras.
 
-Thin: reads the rig (``blender.cameras.read_rig``) and calls ``studio.take.make_take``, which
+Thin: reads the rig (``blender.cameras.read_rig``) and runs ``studio.take.take_steps``, which
 builds the actor, room and lights in a scene of its own (the user's scene is left untouched),
-renders each camera with Cycles and writes the take folder.  Blocking; progress is shown
-with ``wm.progress_*``.
+renders each camera with Cycles and writes the take folder.  The work is bpy itself (scene
+building and renders), so it cannot run in a worker thread: it runs as a step job
+(``blender.jobs.StepJob``) on the main thread, one step per timer tick (the actor, the
+cameras and room, each camera's render, each plate's render), with its progress in the
+status bar; ESC between two steps stops it, removes the studio scene and the files written
+so far.  Under ``bpy.app.background`` the same steps run blocking.
 """
 import os
 
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..blender.jobs import JobOperator, StepJob, busy_message, report_job_error
 from ..core.errors import MocapInputError
 
 _MOTIONS = (("arms", "Arms", "arm raises, a wave, an arm brushing the torso"),
@@ -29,7 +34,7 @@ def _rig_cameras(scene):
     return read_rig(objs, scene=scene)
 
 
-class MOCAP_OT_rehearse(bpy.types.Operator):
+class MOCAP_OT_rehearse(JobOperator, bpy.types.Operator):
     """Render a synthetic take (actor, motion, room) through the scene's cameras, with ground truth"""
 
     bl_idname = "mocap.rehearse"
@@ -45,31 +50,46 @@ class MOCAP_OT_rehearse(bpy.types.Operator):
     height: FloatProperty(name="Actor Height", default=1.75, min=1.0, max=2.3, unit="LENGTH")
     girth: FloatProperty(name="Girth", default=1.0, min=0.6, max=1.6)
 
+    @classmethod
+    def poll(cls, context):
+        busy = busy_message()
+        if busy:
+            cls.poll_message_set(busy)
+            return False
+        return True
+
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
         from ..studio.actor import ActorParams
-        from ..studio.take import make_take
+        from ..studio.take import take_steps
         if not self.directory:
             self.report({"ERROR"}, "choose a folder for the take")
             return {"CANCELLED"}
-        wm = context.window_manager
         try:
             cams = _rig_cameras(context.scene)
-            wm.progress_begin(0, 100)
-            try:
-                s = make_take(os.path.abspath(bpy.path.abspath(self.directory)), motion=self.motion,
-                              frames=self.frames, fps=self.fps, seed=self.seed,
-                              actor=ActorParams(height=self.height, girth=self.girth, seed=self.seed),
-                              rig=cams, samples=self.samples or None,
-                              progress=lambda f, m: wm.progress_update(int(100 * f)))
-            finally:
-                wm.progress_end()
         except MocapInputError as ex:
             self.report({"ERROR"}, str(ex))
             return {"CANCELLED"}
+        out_dir = os.path.abspath(bpy.path.abspath(self.directory))
+        kw = dict(motion=self.motion, frames=self.frames, fps=self.fps, seed=self.seed,
+                  actor=ActorParams(height=self.height, girth=self.girth, seed=self.seed),
+                  rig=cams, samples=self.samples or None)
+        job = StepJob(lambda job: take_steps(out_dir, **kw), label="Rehearse")
+        job.out_dir = out_dir
+        return self.run_job(context, job)
+
+    def job_done(self, context, job):
+        if job.cancelled:
+            self.report({"INFO"}, f"Rehearse stopped: the studio scene and the files written to {job.out_dir} "
+                                  f"were removed")
+            return {"CANCELLED"}
+        if job.error is not None:
+            report_job_error(self, job, "Rehearse")
+            return {"CANCELLED"}
+        s = job.result
         self.report({"INFO"}, f"take written to {s['out_dir']} ({len(s['cameras'])} cameras, "
                               f"{s['frames']} frames, {s['seconds']['total']:.0f} s)")
         return {"FINISHED"}

@@ -22,6 +22,8 @@ Scene switches of :func:`make_take` (conditions of ordinary rooms; the defaults 
 turns a condition name such as "dim+black" into these keywords.
 
 Everything is built in a dedicated scene (the user's scenes are left alone) and removed afterwards.
+:func:`take_steps` is :func:`make_take` one step at a time (a generator: Blender's Rehearse runs
+one step per timer tick, so it shows progress and can be stopped between renders).
 """
 import contextlib
 import json
@@ -236,6 +238,39 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
 
     Returns the summary dict also written as ``take.json``.
     """
+    progress = progress or (lambda f, m: None)
+    steps = take_steps(out_dir, motion=motion, n_cameras=n_cameras, resolution=resolution, frames=frames,
+                       fps=fps, seed=seed, actor=actor, rig=rig, samples=samples, grain=grain,
+                       plate_frames=plate_frames, keep_scene=keep_scene, ring=ring, shutter=shutter,
+                       lighting=lighting, clothes=clothes, skin=skin, distractors=distractors,
+                       plate_distractors=plate_distractors)
+    try:
+        while True:
+            try:
+                fraction, message = next(steps)
+            except StopIteration as stop:
+                summary = stop.value
+                break
+            progress(fraction, message)
+    finally:
+        steps.close()            # a progress callback that raised: the steps clean up as on a cancel
+    progress(1.0, "done")
+    return summary
+
+
+def take_steps(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames=48, fps=30, seed=0,
+               actor=None, rig=None, samples=None, grain=0.1, plate_frames=PLATE_FRAMES, keep_scene=False,
+               ring=None, shutter=None, lighting="studio", clothes=None, skin=None, distractors=0,
+               plate_distractors=0):
+    """:func:`make_take` one step at a time: a generator (main thread: it is bpy) yielding
+    ``(fraction in [0, 1], message)`` before each step (building the actor and its ground
+    truth, the cameras and the room, each camera's render, each plate's render) and
+    returning the summary dict (``StopIteration.value``); ``mocap.rehearse`` runs one step
+    per timer tick (``blender.jobs.StepJob``).  Same keywords as :func:`make_take`, same
+    files.  Closed before the end (a cancel: ``GeneratorExit`` at a yield), it removes its
+    scene and the files it wrote so far (with the folder's ``take.json``, which no longer
+    describes what the folder holds).  No bpy context override is held across a yield.
+    """
     from ..blender.cameras import read_rig, sync_rig
     from ..core.calib_io import save_toml
     t0 = time.time()
@@ -268,98 +303,113 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
     if p.seed == 0:
         p.seed = int(seed)
     given = _resolve_rig(rig, (W, H))
-    progress = progress or (lambda f, m: None)
     out_dir = os.fspath(out_dir)
-    for sub in ("videos", "plates", "gt"):
-        os.makedirs(os.path.join(out_dir, sub), exist_ok=True)
-
-    scene = bpy.data.scenes.new("Studio Take")
+    created = [d for d in [out_dir] + [os.path.join(out_dir, sub) for sub in ("videos", "plates", "gt")]
+               if not os.path.isdir(d)]
+    written = []        # files of this take written so far (removed when cancelled)
     try:
-        with scene_context(scene):
-            progress(0.0, "building actor")
-            actor_coll = bpy.data.collections.new("Studio Actor")
-            scene.collection.children.link(actor_coll)
-            built = build_actor(p, actor_coll, clothes=clothes, skin=skin)
-            rig_obj = built["rig"]
-            keys = keyframe_motion(rig_obj, motion, frames, fps)
-            if rig_obj.animation_data and rig_obj.animation_data.action:
-                rig_obj.animation_data.action.name = "studio_" + motion
+        for sub in ("videos", "plates", "gt"):
+            os.makedirs(os.path.join(out_dir, sub), exist_ok=True)
+        scene = bpy.data.scenes.new("Studio Take")
+        try:
+            yield 0.0, "building actor"
+            with scene_context(scene):
+                actor_coll = bpy.data.collections.new("Studio Actor")
+                scene.collection.children.link(actor_coll)
+                built = build_actor(p, actor_coll, clothes=clothes, skin=skin)
+                rig_obj = built["rig"]
+                keys = keyframe_motion(rig_obj, motion, frames, fps)
+                if rig_obj.animation_data and rig_obj.animation_data.action:
+                    rig_obj.animation_data.action.name = "studio_" + motion
 
-            # ground truth from the evaluated scene
-            J = np.zeros((frames, len(TRC_JOINTS), 3))
-            angles = {pb.name: [] for pb in rig_obj.pose.bones}
-            root_loc, root_head = [], []
-            for f in range(frames):
-                scene.frame_set(f)
-                dg = bpy.context.evaluated_depsgraph_get()
-                ev = rig_obj.evaluated_get(dg)
-                jp = joint_positions(ev)
-                J[f] = [jp[n] for n in TRC_JOINTS]
-                for pb in ev.pose.bones:
-                    angles[pb.name].append([round(float(np.degrees(v)), 6) for v in pb.rotation_euler])
-                hp = ev.pose.bones["hips"]
-                root_loc.append([round(float(v), 7) for v in hp.location])
-                M = np.array(ev.matrix_world)
-                root_head.append([round(float(v), 7) for v in M[:3, :3] @ np.array(hp.head) + M[:3, 3]])
+                # ground truth from the evaluated scene
+                J = np.zeros((frames, len(TRC_JOINTS), 3))
+                angles = {pb.name: [] for pb in rig_obj.pose.bones}
+                root_loc, root_head = [], []
+                for f in range(frames):
+                    scene.frame_set(f)
+                    dg = bpy.context.evaluated_depsgraph_get()
+                    ev = rig_obj.evaluated_get(dg)
+                    jp = joint_positions(ev)
+                    J[f] = [jp[n] for n in TRC_JOINTS]
+                    for pb in ev.pose.bones:
+                        angles[pb.name].append([round(float(np.degrees(v)), 6) for v in pb.rotation_euler])
+                    hp = ev.pose.bones["hips"]
+                    root_loc.append([round(float(v), 7) for v in hp.location])
+                    M = np.array(ev.matrix_world)
+                    root_head.append([round(float(v), 7) for v in M[:3, :3] @ np.array(hp.head) + M[:3, 3]])
 
-            # cameras
-            chest = 0.5 * (
-                J[0, TRC_JOINTS.index("vc7")] + J[0, TRC_JOINTS.index("sacroiliac")])
-            mid = 0.5 * (J[:, :, :2].reshape(-1, 2).min(0) + J[:, :, :2].reshape(-1, 2).max(0))
-            target = np.array([mid[0], mid[1], chest[2] + 0.1])
-            if given is None:
-                cams = generate_rig(n_cameras, (W, H), capture_points(J), target, seed=seed, **(ring or {}))
-                original = [c.name for c in cams]
-            else:
-                original = [o for o, _ in given]
-                cams = [c for _, c in given]
-            objs = sync_rig(scene, cams, RIG_COLLECTION)
-            cams = read_rig(objs, scene=scene)          # what Blender renders, read back
-            save_toml(cams, os.path.join(out_dir, "calib.toml"))
-
-            # room, clutter kept out of the cameras' view of the actor
-            flat = J[:, :, :2].reshape(-1, 2)
-            cap_r = float(np.linalg.norm(flat - mid, axis=1).max()) + 0.35
-            room = build_room(seed, [c.center for c in cams], cap_r, (mid[0], mid[1], 0.0), lighting=lighting)
-            if clothes in ("floor", "wall"):
-                obs = bpy.data.collections[room["collection"]].objects
-                surface = next(o for o in obs if o.name.startswith("studio_" + ("floor" if clothes == "floor" else
-                                                                                  "wall_back")))
-                if clothes == "floor":
-                    wear(built, "trousers", surface.data.materials[0], f"floor material ({room['floor']})")
+            yield 0.02, "cameras and room"
+            with scene_context(scene):
+                # cameras
+                chest = 0.5 * (
+                    J[0, TRC_JOINTS.index("vc7")] + J[0, TRC_JOINTS.index("sacroiliac")])
+                mid = 0.5 * (J[:, :, :2].reshape(-1, 2).min(0) + J[:, :, :2].reshape(-1, 2).max(0))
+                target = np.array([mid[0], mid[1], chest[2] + 0.1])
+                if given is None:
+                    cams = generate_rig(n_cameras, (W, H), capture_points(J), target, seed=seed, **(ring or {}))
+                    original = [c.name for c in cams]
                 else:
-                    wear(built, "shirt", surface.data.materials[0], "wall material")
-            figures = []
-            if distractors or plate_distractors:
-                from .distractors import build_distractors
-                dcoll = bpy.data.collections.new("Studio Distractors")
-                scene.collection.children.link(dcoll)
-                figures = build_distractors(dcoll, cams, frames, fps, cap_r, (mid[0], mid[1], 0.0), room["clutter"],
-                                            seed=seed, n_take=distractors, n_both=plate_distractors)
+                    original = [o for o, _ in given]
+                    cams = [c for _, c in given]
+                objs = sync_rig(scene, cams, RIG_COLLECTION)
+                cams = read_rig(objs, scene=scene)          # what Blender renders, read back
+                save_toml(cams, os.path.join(out_dir, "calib.toml"))
+                written.append(os.path.join(out_dir, "calib.toml"))
 
-            settings = configure(scene, cams[0].size, fps, samples=samples, seed=seed, grain=grain,
-                                 shutter=shutter)
+                # room, clutter kept out of the cameras' view of the actor
+                flat = J[:, :, :2].reshape(-1, 2)
+                cap_r = float(np.linalg.norm(flat - mid, axis=1).max()) + 0.35
+                room = build_room(seed, [c.center for c in cams], cap_r, (mid[0], mid[1], 0.0), lighting=lighting)
+                if clothes in ("floor", "wall"):
+                    obs = bpy.data.collections[room["collection"]].objects
+                    surface = next(o for o in obs if o.name.startswith("studio_" + ("floor" if clothes == "floor" else
+                                                                                      "wall_back")))
+                    if clothes == "floor":
+                        wear(built, "trousers", surface.data.materials[0], f"floor material ({room['floor']})")
+                    else:
+                        wear(built, "shirt", surface.data.materials[0], "wall material")
+                figures = []
+                if distractors or plate_distractors:
+                    from .distractors import build_distractors
+                    dcoll = bpy.data.collections.new("Studio Distractors")
+                    scene.collection.children.link(dcoll)
+                    figures = build_distractors(dcoll, cams, frames, fps, cap_r, (mid[0], mid[1], 0.0), room["clutter"],
+                                                seed=seed, n_take=distractors, n_both=plate_distractors)
+
+                settings = configure(scene, cams[0].size, fps, samples=samples, seed=seed, grain=grain,
+                                     shutter=shutter)
             n = len(objs)
             timing = {}
             for i, ob in enumerate(objs):
-                progress(0.05 + 0.8 * i / n, f"rendering {cams[i].name}")
-                t1 = time.time()
-                render_video(scene, ob, os.path.join(out_dir, "videos", f"{cams[i].name}.mp4"), 0, frames - 1)
-                timing[cams[i].name] = time.time() - t1
-            for ob in built["meshes"] + [rig_obj]:
-                ob.hide_render = True
-            if figures:
-                from .distractors import prepare_plates
-                prepare_plates(figures, fps, plate_frames)
-            t_plate = time.time()
+                yield 0.05 + 0.8 * i / n, f"rendering {cams[i].name}"
+                path = os.path.join(out_dir, "videos", f"{cams[i].name}.mp4")
+                with scene_context(scene):
+                    t1 = time.time()
+                    render_video(scene, ob, path, 0, frames - 1)
+                    timing[cams[i].name] = time.time() - t1
+                written.append(path)
+            with scene_context(scene):
+                for ob in built["meshes"] + [rig_obj]:
+                    ob.hide_render = True
+                if figures:
+                    from .distractors import prepare_plates
+                    prepare_plates(figures, fps, plate_frames)
+            t_plate = 0.0
             for i, ob in enumerate(objs):
-                progress(0.85 + 0.14 * i / n, f"rendering plate {cams[i].name}")
-                render_video(scene, ob, os.path.join(out_dir, "plates", f"{cams[i].name}.mp4"), 0,
-                             int(plate_frames) - 1)
-            t_plate = time.time() - t_plate
-    finally:
-        if not keep_scene:
-            _remove_scene(scene)
+                yield 0.85 + 0.14 * i / n, f"rendering plate {cams[i].name}"
+                path = os.path.join(out_dir, "plates", f"{cams[i].name}.mp4")
+                with scene_context(scene):
+                    t1 = time.time()
+                    render_video(scene, ob, path, 0, int(plate_frames) - 1)
+                    t_plate += time.time() - t1
+                written.append(path)
+        finally:
+            if not keep_scene:
+                _remove_scene(scene)
+    except GeneratorExit:           # cancelled at a yield: what was written goes too
+        _remove_partial_take(out_dir, written, created)
+        raise
 
     # ground-truth files
     gt = os.path.join(out_dir, "gt")
@@ -393,5 +443,19 @@ def make_take(out_dir, motion="arms", n_cameras=4, resolution=(800, 600), frames
         "out_dir": os.path.abspath(out_dir),
     }
     atomic_write_text(os.path.join(out_dir, "take.json"), json.dumps(summary, indent=1))
-    progress(1.0, "done")
     return summary
+
+
+def _remove_partial_take(out_dir, written, created):
+    """What a cancelled :func:`take_steps` wrote: its files, the folder's ``take.json`` (it
+    no longer describes what the folder holds) and the folders it created, when empty."""
+    for path in written + ([os.path.join(out_dir, "take.json")] if written else []):
+        try:
+            os.remove(path)
+        except FileNotFoundError:
+            pass
+    for d in reversed(created):
+        try:
+            os.rmdir(d)
+        except OSError:
+            pass

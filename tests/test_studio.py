@@ -308,6 +308,74 @@ def test_rehearse_operator_uses_the_scene_cameras(tmp_path):
                 bpy.utils.unregister_class(cls)
 
 
+def test_rehearse_modal_renders_as_blocking_and_a_cancel_removes_what_it_wrote(tmp_path):
+    """The modal path (a step job: one step per timer tick, ticked by hand; its steps are
+    bpy, on the main thread): input is held between steps, ESC after the first camera's
+    render removes the studio scene and the files written so far; run to the end it writes
+    the take the blocking operator writes (the same calibration, ground truth and frames)."""
+    import dataclasses
+
+    from test_jobs import ESC, TIMER, Event, FakeContext, assert_ended, modal_operator, tick_until_done
+    from markerless_mocap.blender.cameras import sync_rig
+    from markerless_mocap.operators.studio import CLASSES, MOCAP_OT_rehearse
+    ours = not hasattr(bpy.types, "MOCAP_OT_rehearse")
+    if ours:
+        for cls in CLASSES:
+            bpy.utils.register_class(cls)
+    user = bpy.data.scenes.new("user scene")
+    try:
+        J = np.random.RandomState(1).uniform([-0.8, -0.8, 0.1], [0.8, 0.8, 1.6], (2, len(TRC_JOINTS), 3))
+        cams = [dataclasses.replace(c, name=n) for c, n in
+                zip(T.generate_rig(2, (96, 72), T.capture_points(J), (0, 0, 1.1), seed=2), ("left", "right"))]
+        sync_rig(user, cams)
+        n_objects, n_scenes = len(bpy.data.objects), len(bpy.data.scenes)
+        props = dict(motion="walk", frames=3, samples=1, seed=3, fps=30.0, height=1.75, girth=1.0)
+        # stopped after the first camera's render
+        out = tmp_path / "cancelled"
+        op, ctx = modal_operator(MOCAP_OT_rehearse, directory=str(out), **props), FakeContext(user)
+        assert op.execute(ctx) == {'RUNNING_MODAL'}
+        assert op.modal(ctx, Event('LEFTMOUSE', 'PRESS')) == {'RUNNING_MODAL'}      # held
+        texts = []
+        while not texts or texts[-1] != "rendering cam02":
+            assert op.modal(ctx, TIMER) == {'RUNNING_MODAL'}
+            texts.append(op._job.text)
+        assert texts == ["building actor", "cameras and room", "rendering cam01", "rendering cam02"]
+        assert (out / "videos" / "cam01.mp4").exists() and len(bpy.data.scenes) == n_scenes + 1
+        assert op.modal(ctx, ESC) == {'RUNNING_MODAL'}
+        assert tick_until_done(op, ctx) == {'CANCELLED'}
+        assert_ended(ctx)
+        assert not out.exists()                                   # calib, videos, folders: gone
+        assert len(bpy.data.objects) == n_objects and len(bpy.data.scenes) == n_scenes
+        # to the end, next to the blocking operator's take
+        op, ctx = modal_operator(MOCAP_OT_rehearse, directory=str(tmp_path / "modal"), **props), FakeContext(user)
+        assert op.execute(ctx) == {'RUNNING_MODAL'}
+        assert tick_until_done(op, ctx) == {'FINISHED'}
+        assert_ended(ctx)
+        with bpy.context.temp_override(scene=user, view_layer=user.view_layers[0]):
+            assert bpy.ops.mocap.rehearse(directory=str(tmp_path / "blocking"), **props) == {"FINISHED"}
+        assert len(bpy.data.objects) == n_objects and len(bpy.data.scenes) == n_scenes
+        a, b = tmp_path / "modal", tmp_path / "blocking"
+        for f in ("calib.toml", "gt/joints.trc", "gt/angles.json", "gt/init_joints.json"):
+            assert (a / f).read_bytes() == (b / f).read_bytes(), f
+        for f in ("videos/cam01.mp4", "videos/cam02.mp4", "plates/cam01.mp4", "plates/cam02.mp4"):
+            fa, fb = (np.array(_frames(str(d / f))[0], int) for d in (a, b))
+            # the same renders; bpy 5.3's Cycles is not bit-reproducible from run to run (two
+            # blocking runs of the same take differ on up to ~10% of a video's pixels, by up
+            # to 12 levels, 0.15 on average), bpy 4.5's is
+            assert fa.shape == fb.shape and len(fa) > 0, f
+            assert np.abs(fa - fb).mean() < 1.0 and (fa != fb).mean() < 0.3, f
+            if bpy.app.version < (5, 0, 0):
+                assert np.array_equal(fa, fb), f
+        ma, mb = (json.loads((d / "take.json").read_text()) for d in (a, b))
+        for m in (ma, mb):
+            m.pop("seconds"), m.pop("out_dir")
+        assert ma == mb
+    finally:
+        bpy.data.scenes.remove(user)
+        if ours:
+            for cls in reversed(CLASSES):
+                bpy.utils.unregister_class(cls)
+
 def test_bad_input():
     with pytest.raises(MocapInputError):
         T.make_take("/nonexistent/x", motion="dance")
