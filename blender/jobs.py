@@ -322,6 +322,16 @@ class JobOperator:
         raise NotImplementedError
 
     def modal(self, context, event):
+        try:
+            return self._job_modal(context, event)
+        except BaseException:
+            # a failing tick ends the modal operator without its cancel(): stop the job and
+            # unregister it, or every poll would refuse until Blender restarts
+            self._job.abort()
+            self._end_job(context)
+            raise
+
+    def _job_modal(self, context, event):
         job = self._job
         if event.type in self.job_cancel_events and event.value == 'PRESS':
             if not job.cancelled:
@@ -347,10 +357,11 @@ class JobOperator:
         return self.job_done(context, job)
 
     def _end_job(self, context):
+        if self._timer is None:
+            return                      # ended already (or never started modal)
         wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
+        wm.event_timer_remove(self._timer)
+        self._timer = None
         wm.progress_end()
         if _ACTIVE["job"] is self._job:
             _ACTIVE["job"] = None

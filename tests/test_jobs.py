@@ -320,6 +320,20 @@ def test_blender_ending_the_modal_operator_stops_the_worker(addon, scene, monkey
     assert_ended(ctx)
 
 
+def test_a_failing_tick_still_ends_the_job(addon, scene):
+    from markerless_mocap.blender import jobs
+    op = _recorder(lambda op: jobs.Job(lambda job: 1))
+    op.job_update = lambda context, job: 1 / 0          # a bug in the operator's update
+    ctx = FakeContext(scene)
+    assert op.execute(ctx) == {'RUNNING_MODAL'}
+    op._job.wait(60)
+    with pytest.raises(ZeroDivisionError):
+        op.modal(ctx, TIMER)
+    assert_ended(ctx)
+    op.cancel(ctx)                                      # harmless afterwards
+    assert ctx.window_manager.progress.count(("end",)) == 1
+
+
 def test_modal_step_job_holds_input_between_steps(addon, scene):
     from markerless_mocap.blender import jobs
     log = []
