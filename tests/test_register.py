@@ -290,3 +290,43 @@ def test_every_blender_test_runs_on_both_pythons():
         assert name in files, e
         if test:
             assert re.search(rf"^def {re.escape(test)}\(", files[name], re.M), e
+
+
+def test_layers_import_downwards_only():
+    """operators/ never import another operator module (shared code lives in blender/);
+    panels/ and headless/ never import operators/ (they name operators by bl_idname or call
+    them through bpy.ops); blender/ and studio/ import neither operators/ nor panels/; core/
+    imports no bpy and nothing above it.  Relative imports only."""
+    import ast
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    up = {"operators": {"operators", "panels"}, "panels": {"operators"}, "headless": {"operators", "panels"},
+          "blender": {"operators", "panels", "headless"}, "studio": {"operators", "panels", "headless"},
+          "core": {"operators", "panels", "headless", "blender", "studio"}}
+    bad = []
+    for layer, forbidden in up.items():
+        for name in sorted(os.listdir(os.path.join(root, layer))):
+            if not name.endswith(".py"):
+                continue
+            path = f"{layer}/{name}"
+            for node in ast.walk(ast.parse(open(os.path.join(root, layer, name)).read())):
+                if isinstance(node, ast.Import):
+                    mods = [a.name for a in node.names]
+                    if layer == "core" and any(m.split(".")[0] in ("bpy", "mathutils", "bpy_extras") for m in mods):
+                        bad.append((path, mods))
+                    continue
+                if not isinstance(node, ast.ImportFrom):
+                    continue
+                if node.level == 0:
+                    if node.module.split(".")[0] == "markerless_mocap" or (
+                            layer == "core" and node.module.split(".")[0] in ("bpy", "mathutils", "bpy_extras")):
+                        bad.append((path, node.module))
+                    continue
+                if node.level == 1:     # the same package: an operator module importing another
+                    if layer == "operators":
+                        bad.append((path, "." + (node.module or ",".join(a.name for a in node.names))))
+                    continue
+                top = (node.module or "").split(".")[0]
+                targets = {top} if top else {a.name for a in node.names}
+                if targets & forbidden:
+                    bad.append((path, "." * node.level + (node.module or ",".join(a.name for a in node.names))))
+    assert bad == []
