@@ -121,6 +121,6 @@ def auto_start_job(scene, frame=None, replace=False, use_body=False):
     MocapInputError), searched in the worker; its ``result`` is ``(skel, body, pose,
     report)`` and ``job.inputs`` the :class:`AutoStartInputs` for :func:`apply_auto_start`."""
     inp = read_auto_start(scene, frame, replace, use_body)
-    job = Job(lambda j: compute_auto_start(inp, j.progress()), label="Automatic Start", scene_name=scene.name)
+    job = Job(lambda j: compute_auto_start(inp, j.progress()), label="Automatic Start", scene=scene)
     job.inputs = inp
     return job

@@ -151,6 +151,6 @@ def initialise_job(scene, obj, source='ARMATURE', filepath="", fit_images=True, 
     MocapInputError), fitted in the worker; its ``result`` is ``(pose, info)`` and
     ``job.inputs`` the :class:`InitialiseInputs` for :func:`apply_initialise`."""
     inp = read_initialise(scene, obj, source, filepath, fit_images, config)
-    job = Job(lambda j: compute_initialise(inp, j.progress()), label="Initialise", scene_name=scene.name)
+    job = Job(lambda j: compute_initialise(inp, j.progress()), label="Initialise", scene=scene)
     job.inputs = inp
     return job

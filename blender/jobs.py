@@ -70,14 +70,14 @@ class Cancelled(BaseException):
 class Job:
     """A long job; subclass it and define :meth:`work` (worker thread, no bpy), or give
     ``work`` (a callable ``work(job)``).  ``label`` names it in the UI ("Tracking").
-    ``scene_name``: the scene it was read from (:func:`job_scene`)."""
+    ``scene``: the scene it was read from, kept by name and session id (:func:`job_scene`)."""
 
     threaded = True
 
-    def __init__(self, work=None, label="Job", scene_name=""):
+    def __init__(self, work=None, label="Job", scene=None):
         self._work = work
         self.label = label
-        self.scene_name = scene_name
+        self.scene_name, self.scene_uid = scene_key(scene)
         self._init_job()
 
     def _init_job(self):
@@ -210,8 +210,8 @@ class StepJob(Job):
 
     threaded = False
 
-    def __init__(self, steps, label="Job", scene_name=""):
-        super().__init__(None, label, scene_name)
+    def __init__(self, steps, label="Job", scene=None):
+        super().__init__(None, label, scene)
         self._steps = steps
         self._gen = None
 
@@ -259,9 +259,20 @@ class StepJob(Job):
         self.done = True
 
 
+def scene_key(scene):
+    """``(name, session_uid)`` of ``scene`` (``("", None)`` for None): what a job keeps of
+    it, no bpy reference (the data may be reallocated while the job runs)."""
+    if scene is None:
+        return "", None
+    return scene.name, getattr(scene, "session_uid", None)
+
+
 def job_scene(job, context):
-    """The scene ``job`` was read from (by name: the user may have switched scenes while it
-    ran), else ``context.scene``; None when that scene was deleted."""
+    """The scene ``job`` was read from (the user may have switched scenes, or renamed this
+    one, while it ran), else ``context.scene`` for a job read from none; None when that
+    scene was deleted."""
+    if job.scene_uid is not None:
+        return next((s for s in bpy.data.scenes if s.session_uid == job.scene_uid), None)
     if not job.scene_name:
         return context.scene
     return bpy.data.scenes.get(job.scene_name)

@@ -26,7 +26,7 @@ from ..core.errors import FootageError, MocapInputError
 from ..core.joints import TRC_JOINTS
 from . import anim_export, armature
 from . import body_io
-from .jobs import Job
+from .jobs import Job, scene_key
 from .take_inputs import TakeInputs, read_inputs, track_take, tracker_config
 
 #: residuals that are not finite (no visible contour sample) are keyed as this (px)
@@ -64,7 +64,8 @@ class TrackJob(Job):
     model_prior: bool = True       #: core.pipeline.track_loop's switch
     segmenter: str = "auto"        #: core.pipeline.track_loop's switch (auto: without plates, when it can run)
     step_hook: object = None
-    scene_name: str = ""
+    scene_name: str = ""           #: blender.jobs.scene_key of the scene it was read from
+    scene_uid: int = None
     label: str = "Tracking"
     frames: list = field(default_factory=list)
     poses: list = field(default_factory=list)
@@ -167,7 +168,7 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
         if obj.get(body_io.KEEP_SIZES):      # this actor's model: its cones stay as they are
             config = dataclasses.replace(config, size_from_silhouettes=False)
     return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config,
-                    scene_name=scene.name)
+                    scene_name=scene.name, scene_uid=scene_key(scene)[1])
 
 
 def finish_job(scene, job):

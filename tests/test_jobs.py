@@ -266,7 +266,7 @@ def test_modal_thread_job_ticks_passes_events_through_and_cleans_up(addon, scene
         for i in range(4):
             job.step(i / 4, f"part {i}")
         return 42
-    op = _recorder(lambda op: jobs.Job(work, label="Test job", scene_name=scene.name))
+    op = _recorder(lambda op: jobs.Job(work, label="Test job", scene=scene))
     ctx = FakeContext(scene)
     assert op.execute(ctx) == {'RUNNING_MODAL'}
     assert jobs.active_job() is op._job and jobs.busy_message() == "Test job is running"
@@ -281,6 +281,8 @@ def test_modal_thread_job_ticks_passes_events_through_and_cleans_up(addon, scene
     assert op.done_with.result == 42 and op.updates[-1] == 0.75
     assert ("update", 75) in ctx.window_manager.progress
     assert_ended(ctx)
+    assert jobs.job_scene(op.done_with, ctx) == scene
+    scene.name = "renamed meanwhile"
     assert jobs.job_scene(op.done_with, ctx) == scene
 
 
