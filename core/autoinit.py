@@ -245,7 +245,7 @@ MAX_MODEL_HEIGHT_MISMATCH = 0.10
 
 
 def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
-                    size=True, lengths=False, floor_contact=True, actor_model=None):
+                    size=True, lengths=False, floor_contact=True, actor_model=None, progress=None):
     """Find, orient, pose and size the actor from one frame.
 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
@@ -263,9 +263,14 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     pose facing a clearly different way (refitted with the sized model), or None -- a
     Pose, pop it before serialising the report.  Raises MocapInputError when it cannot
     start (see the module docstring).
+    progress : optional callable(fraction in [0, 1], message), called between the stages
+        (hull, each fit of the orientation search, sizing, floor contact, final fits); it
+        may raise to stop there (a job's cancel).  It changes nothing in the result.
     """
     t0 = time.perf_counter()
+    progress = progress or (lambda f, m: None)
     cfg = config or TrackerConfig()
+    progress(0.0, "visual hull")
     hull = visual_hull(cameras, [ob.sil for ob in obs])
     if hull["height"] < 0.8 or hull["height"] > 2.6:
         raise MocapInputError(f"automatic initialisation: the visual hull is {hull['height']:.2f} m tall "
@@ -286,7 +291,7 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     tracker = Tracker(skel, body, cfg)
     yaws = np.arange(n_yaws) * (2 * np.pi / n_yaws)
     res = orientation_search(tracker, obs, hull["root_xy"], hull["floor"], yaws, keep=keep,
-                             iters=cfg.init_iter)
+                             iters=cfg.init_iter, progress=lambda f, m: progress(0.05 + 0.65 * f, m))
     best = res[0]
     pose = best[-1]
     report = {"hull_height_m": hull["height"], "hull_floor_m": hull["floor"],
@@ -304,11 +309,13 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     report["score_margin"] = float(best[0] - other[0][0]) if other else None
     report["runner_up_yaw_deg"] = float(np.degrees(heading(other[0][-1]))) if other else None
     if size:
+        progress(0.7, "sizing the cones")
         frames = [(pose, obs, images if images is not None else [None] * len(obs))]
         body, poses, info = size_body(tracker, frames, rounds=1, colour=images is not None)
         pose = poses[0]
         report["sizing"] = {"silhouette_scales": {k: float(v[0]) for k, v in info["silhouette_scales"].items()}}
     if lengths:
+        progress(0.75, "segment lengths")
         skel, body, poses = refine_lengths(tracker, [obs], [pose])
         pose = poses[0]
         if size:
@@ -316,9 +323,13 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
             body, poses, _ = size_body(tracker, frames, rounds=1, colour=images is not None)
             pose = poses[0]
     if floor_contact:
+        progress(0.8, "legs to the floor")
         pose, dleg = legs_to_floor(tracker, obs, pose, hull["floor"])
         report["leg_length_change_m"] = dleg
+    progress(0.85, "final fit")
     pose = _hier_fit(tracker, obs, pose, (ALL,), cfg.init_iter)
+    if other:
+        progress(0.92, "the other facing")
     report["alternative"] = (_hier_fit(tracker, obs, other[0][-1], HIERARCHY[2:], cfg.init_iter)
                              if other else None)
     sc, med, frac, cov = score_fit(tracker, obs, pose)

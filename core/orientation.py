@@ -54,12 +54,18 @@ def _hier_fit(tracker, obs, pose, levels, iters):
     return pose
 
 
-def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None):
+def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None,
+                       progress=None):
     """Fit the model at each yaw (root, then first hierarchy level), then the ``keep``
     best through the whole hierarchy.  Returns list of (score, med, frac, cov, yaw, pose),
-    best first (the first ``keep`` entries are the fully fitted ones)."""
+    best first (the first ``keep`` entries are the fully fitted ones).  ``progress``:
+    optional callable(fraction in [0, 1], message) before each fit (it may raise to stop
+    the search there)."""
+    progress = progress or (lambda f, m: None)
+    n_fits = max(1, len(yaws) + min(keep, len(yaws)))
     cand = []
-    for yaw in yaws:
+    for i, yaw in enumerate(yaws):
+        progress(i / n_fits, f"facing {np.degrees(yaw):.0f} deg")
         p = a_pose(tracker.skel, root_xy, floor, yaw)
         if start_angles is not None:
             p.angles = np.array(start_angles, float)
@@ -67,7 +73,8 @@ def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, star
         cand.append(score_fit(tracker, obs, p) + (float(yaw), p))
     cand.sort(key=lambda c: -c[0])
     full = []
-    for c in cand[:keep]:
+    for i, c in enumerate(cand[:keep]):
+        progress((len(yaws) + i) / n_fits, f"full fit facing {np.degrees(c[4]):.0f} deg")
         p = _hier_fit(tracker, obs, c[-1], HIERARCHY[1:], iters)
         full.append(score_fit(tracker, obs, p) + (c[4], p))
     full.sort(key=lambda c: -c[0])

@@ -147,23 +147,6 @@ SAME_LAYER = {"operators", "panels"}
 #: fails on any other violation, and on an exception here that no longer occurs (then delete
 #: its line).  They are code of one operator / panel module that others use, to go to blender/.
 KNOWN_EXCEPTIONS = {
-    # issue 19: being moved -- the take job of operators/track.py (read_inputs,
-    # frame_observations, fit_frame, active_job, ...) into blender/
-    ("operators.auto_init", "operators.track"),
-    ("operators.body_model", "operators.track"),
-    ("operators.initialise", "operators.track"),
-    # issue 19: being moved -- build_in_object_mode / replace_body_property of
-    # operators/build_body.py, used by the other body operators
-    ("operators.auto_init", "operators.build_body"),
-    ("operators.body_model", "operators.build_body"),
-    # issue 19: being moved -- rig_objects / rig_collection_name (the scene's camera rig) of
-    # operators/import_rig.py
-    ("operators.build_body", "operators.import_rig"),
-    ("operators.export_rig", "operators.import_rig"),
-    ("operators.import_footage", "operators.import_rig"),
-    ("operators.initialise", "operators.import_rig"),
-    ("operators.track", "operators.import_rig"),
-    ("panels.main", "operators.import_rig"),
     # issue 19: being moved -- operator_button and OP_RETARGET of panels/main.py, used by
     # panels/retarget.py
     ("panels.retarget", "panels.main"),
