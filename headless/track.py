@@ -241,6 +241,23 @@ def _detect_start(cameras, sources, frames, report):
     return joints
 
 
+def publish(tmp, out):
+    """Move every entry of the finished folder ``tmp`` into ``out`` (created), each by one
+    rename, replacing what a previous run of the take left there: a folder (``report/``)
+    is first renamed aside, then removed once the new one is in place, so a re-run into the
+    same ``--out`` neither fails at the end (losing the take's work) nor mixes two runs."""
+    os.makedirs(out, exist_ok=True)
+    for name in os.listdir(tmp):
+        src, dst = os.path.join(tmp, name), os.path.join(out, name)
+        old = None
+        if os.path.isdir(dst) and not os.path.islink(dst):
+            old = tempfile.mkdtemp(prefix=f".{name}-old-", dir=out)
+            os.replace(dst, os.path.join(old, name))
+        os.replace(src, dst)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
 def run(args):
     calib = args.calib
     if len(calib) > 2:
@@ -351,9 +368,7 @@ def run(args):
             write_visual_report(tmp, cameras, lambda i, f: sources[i].read(f),
                                 title=f"Markerless Mocap: {os.path.basename(out)}",
                                 gt=getattr(args, "ground_truth", None))
-        os.makedirs(out, exist_ok=True)
-        for name in os.listdir(tmp):
-            os.replace(os.path.join(tmp, name), os.path.join(out, name))
+        publish(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         for s in sources:

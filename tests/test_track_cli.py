@@ -430,3 +430,20 @@ def test_qca_rig_with_a_marker_only_camera_tracks_with_the_named_videos(tmp_path
     est = read_trc(str(out / "take.trc"))["positions"]
     s = evaluate.summary(est, read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:1])
     assert s["mpjpe_mm"] < 60.0, s
+
+
+def test_publish_replaces_a_previous_runs_files_and_report_folder(tmp_path):
+    """A second run into the same --out: the files and the report/ folder of the first are
+    replaced (it failed at the very end before, losing the take's work)."""
+    from markerless_mocap.headless.track import publish
+    out = tmp_path / "out"
+    for run in ("first", "second"):
+        tmp = tmp_path / f"tmp_{run}"
+        (tmp / "report").mkdir(parents=True)
+        (tmp / "report" / f"overlay_{run}.png").write_text(run)
+        (tmp / "take.trc").write_text(run)
+        publish(str(tmp), str(out))
+        assert not tmp.exists() or not any(tmp.iterdir())
+    assert (out / "take.trc").read_text() == "second"
+    assert sorted(p.name for p in (out / "report").iterdir()) == ["overlay_second.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["report", "take.trc"]
