@@ -36,4 +36,5 @@ def write_take_blend(path, cams, videos, state, fps):
     populate_scene(scene, cams, videos, state, fps)
     path = os.path.abspath(path)
     with atomic_path(path) as tmp:
+        os.remove(tmp)     # saved over an existing file, Blender would leave it as a .blend1 backup
         bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=False)

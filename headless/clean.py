@@ -39,6 +39,7 @@ def save_blend(path):
     from ..core.fileio import atomic_path
     path = os.path.abspath(path)
     with atomic_path(path) as tmp:
+        os.remove(tmp)     # saved over an existing file, Blender would leave it as a .blend1 backup
         bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=False)
     return path
 
