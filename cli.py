@@ -27,7 +27,7 @@ ROOT = os.path.dirname(os.path.abspath(__file__))
 PACKAGE = "markerless_mocap"
 
 # Order of the sub-commands in --help.  Adding a command = adding headless/<name>.py.
-COMMANDS = ("rig", "studio", "track", "export", "clean", "retarget", "demo")
+COMMANDS = ("rig", "studio", "track", "batch", "export", "clean", "retarget", "demo")
 
 
 def in_blender():
