@@ -30,9 +30,9 @@ for a manifest refused before anything ran.
 import argparse
 import dataclasses
 import glob
-import importlib.util
 import json
 import os
+import pickle
 import shutil
 import sys
 import threading
@@ -103,13 +103,19 @@ def load(manifest):
     return B.load_manifest(manifest, known_switches())
 
 
-def _dashboard_note(client, local):
-    """The dashboard's address, or why there is none (it needs bokeh where the scheduler runs)."""
-    if local and importlib.util.find_spec("bokeh") is None:
-        return "Dask dashboard: none (bokeh is not installed: `pip install bokeh` to get it)"
+def _dashboard_note(client):
+    """The dashboard's address, or why there is none: it needs bokeh where the scheduler runs
+    (without it the scheduler still lists a "dashboard" service, serving no dashboard)."""
+    try:
+        bokeh = client.run_on_scheduler(lambda: __import__("importlib.util").util.find_spec("bokeh") is not None)
+    except Exception:  # noqa: BLE001 - only informative
+        bokeh = None
+    if bokeh is False:
+        return ("Dask dashboard: none (bokeh is not installed where the scheduler runs: "
+                "`pip install bokeh` there to get it)")
     if "dashboard" in client.scheduler_info().get("services", {}):
         return f"Dask dashboard: {client.dashboard_link}"
-    return "Dask dashboard: none served by this scheduler (bokeh is not installed where it runs)"
+    return "Dask dashboard: none (the scheduler serves none)"
 
 
 class _Progress:
@@ -207,7 +213,7 @@ def run(args):
             extra["workers"] = len(info.get("workers", {}))
             where = args.scheduler or "a local cluster"
             print(f"{len(todo)} of {len(takes)} takes to track on {where} ({extra['workers']} workers)", flush=True)
-            print(_dashboard_note(client, cluster is not None), flush=True)
+            print(_dashboard_note(client), flush=True)
             if args.scheduler:
                 try:
                     n = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.allowed_failures)
@@ -220,13 +226,14 @@ def run(args):
             for take in todo:
                 payload = json.dumps(dataclasses.asdict(take))
                 key = f"take-{take.name}-{B.take_hash(take)[:10]}"
-                fut = client.submit(batch_task.run_take, take.name, command, payload, _frames_total(take), env,
-                                    key=key, retries=2, pure=False)
+                call = batch_task.Call(take.name, command, payload, _frames_total(take), env)
+                fut = client.submit(pickle.loads, cloudpickle.dumps(call), key=key, retries=2, pure=False)
                 futures[fut] = take
             from distributed import as_completed
-            for fut, result in as_completed(list(futures), with_results=True, raise_errors=False):
+            for fut in as_completed(list(futures)):
                 take = futures[fut]
-                if isinstance(result, BaseException):
+                result = fut.exception() if fut.status == "error" else fut.result()
+                if isinstance(result, BaseException):   # KilledWorker, or a tracker killed 3 times
                     row = B.summary_row(take, "failed", error=f"{type(result).__name__}: {result}")
                 elif result["status"] == "done":
                     row = B.summary_row(take, "done")

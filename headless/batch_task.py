@@ -1,8 +1,10 @@
 """The Dask task of ``cli.py batch``: track one take in a tracker process of its own.
 
 Standard library only, and sent to the workers *by value* (``cloudpickle``'s
-``register_pickle_by_value``): a ``dask worker`` started in the project's Python environment
-runs it without this package on its ``sys.path``.  The tracker process is the command the
+``register_pickle_by_value``): a ``dask scheduler`` and ``dask worker`` started in the
+project's Python environment run it without this package on their ``sys.path``.  Dask pickles
+a task's function by reference (the scheduler unpickles the graph), so the task is
+``pickle.loads`` of a :class:`Call`, which unpickles as the call of :func:`run_take`.  The tracker process is the command the
 client built (``headless/batch.py``: ``python -c <bootstrap> -- ROOT`` with the bpy module,
 or Blender itself in the background), running ``headless/batch_child.py``: ``track`` into a
 temporary folder, then the folder swapped into place.
@@ -25,9 +27,15 @@ TOPIC = "mocap-batch"
 _FRAME = re.compile(r"^frame (\d+): ")
 
 
-class TrackerKilled(RuntimeError):
-    """The tracker process was killed by a signal (not a failure of the take): Dask's
-    ``retries`` runs the task again."""
+class Call:
+    """``run_take(*args)`` as a pickle: ``pickle.loads(cloudpickle.dumps(Call(...)))`` runs
+    the take and is its result (the task Dask runs on a worker)."""
+
+    def __init__(self, *args):
+        self.args = args
+
+    def __reduce__(self):
+        return run_take, self.args
 
 
 def _die_with_parent():
@@ -64,7 +72,8 @@ def run_take(name, command, take_json, frames_total=None, env=None):
 
     A take the tracker refuses (exit 2: bad video, refused calibration) or that fails
     (exit 1, a traceback) is a result, not an exception: retrying would fail the same way.
-    A tracker killed by a signal raises :class:`TrackerKilled` (Dask retries it)."""
+    A tracker killed by a signal (not a failure of the take) raises ChildProcessError: Dask's
+    ``retries`` runs the take again."""
     t0 = time.perf_counter()
     worker = _worker_address()
     full_env = dict(os.environ, **(env or {}), MOCAP_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1")
@@ -87,7 +96,7 @@ def run_take(name, command, take_json, frames_total=None, env=None):
     rc = proc.wait()
     seconds = time.perf_counter() - t0
     if rc < 0:
-        raise TrackerKilled(f"take {name}: the tracker process was killed by signal {-rc} on {worker}")
+        raise ChildProcessError(f"take {name}: the tracker process was killed by signal {-rc} on {worker}")
     errors = [ln for ln in tail if ln.startswith("error: ")]
     error = None
     if rc != 0:
