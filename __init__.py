@@ -12,6 +12,7 @@ import bpy
 
 from .blender import props
 from .panels import animation as animation_panel
+from .panels import batch as batch_panel
 from .panels import main as main_panel
 from .panels import retarget as retarget_panel
 
@@ -31,6 +32,7 @@ OPERATOR_NAMES = (
     "bone_map",
     "export_anim",
     "stop_job",
+    "batch",
 )
 OPERATOR_MODULES = tuple(importlib.import_module("." + name, __package__ + ".operators")
                          for name in OPERATOR_NAMES)
@@ -38,6 +40,7 @@ PANEL_MODULES = (
     main_panel,
     animation_panel,   # sub-panels of main_panel's MOCAP_PT_output: after it
     retarget_panel,
+    batch_panel,       # a sub-panel of main_panel's MOCAP_PT_main
 )
 
 

@@ -218,6 +218,22 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
         name="Bone Map", description="Map to fill the target's bone list from", items=RETARGET_MAP_ITEMS,
         default="auto",
     )
+    batch_manifest: StringProperty(
+        name="Manifest",
+        description="Batch manifest (TOML: [defaults], then one [[take]] table per take) whose takes "
+                    "are tracked in the background, one process per take",
+        subtype='FILE_PATH', default="",
+    )
+    batch_python: StringProperty(
+        name="Batch Python",
+        description="Python with the bpy module and dask[distributed] that runs the batch (this "
+                    "add-on's development environment, .venv). Empty: the .venv beside the add-on, "
+                    "else Blender itself when its Python has Dask",
+        subtype='FILE_PATH', default="",
+    )
+    batch_workers: IntProperty(
+        name="Workers", description="Takes tracked at the same time (0: one per core)", default=0, min=0,
+    )
 
 
 CLASSES = (

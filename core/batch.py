@@ -292,6 +292,26 @@ def take_status(take, inputs=None):
     return "not done", "not tracked yet"
 
 
+# ------------------------------------------------------------------ a fresh process
+#: Runs ``headless/<MODULE>.py``'s ``main(ARGS)`` in a fresh interpreter from the add-on's
+#: folder alone (no cli.py: the extension zip has none), exiting with its return value:
+#: ``python -c BOOTSTRAP -- ROOT MODULE ARGS...`` (a Python with bpy as a module) or ``blender
+#: -b --python-expr BOOTSTRAP -- ROOT MODULE ARGS...``.  ``MOCAP_BATCH_PATHS``
+#: (os.pathsep-separated) goes in front of sys.path (a Blender started with
+#: --factory-startup: the extension's wheels).  A string: core imports nothing above it.
+BOOTSTRAP = "\n".join((
+    "import importlib, os, sys, types",
+    "a = sys.argv[sys.argv.index('--') + 1:]",
+    "sys.path[:0] = [p for p in os.environ.get('MOCAP_BATCH_PATHS', '').split(os.pathsep) if p]",
+    "pkg = types.ModuleType('markerless_mocap')",
+    "pkg.__path__, pkg.__file__, pkg.__package__ = [a[0]], os.path.join(a[0], '__init__.py'), 'markerless_mocap'",
+    "sys.modules['markerless_mocap'] = pkg",
+    "code = importlib.import_module('markerless_mocap.headless.' + a[1]).main(a[2:])",
+    "sys.stdout.flush(); sys.stderr.flush()",
+    "os._exit(code)",
+))
+
+
 # ------------------------------------------------------------------ writing a take's folder
 def work_folder(take):
     """A new, empty temporary folder beside the take's output folder (same file system, so

@@ -45,23 +45,6 @@ HELP = "track the takes of a TOML manifest on Dask (local or a cluster), resumab
 NEEDS_ADDON = False
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-#: Run a command of this package in a fresh interpreter from its folder alone (no cli.py: the
-#: extension zip has none): ``python -c BOOTSTRAP -- ROOT ARGS`` or, in Blender, ``blender -b
-#: --python-expr BOOTSTRAP -- ROOT ARGS``.  ``MOCAP_BATCH_PATHS`` (os.pathsep-separated)
-#: goes in front of sys.path (a Blender started with --factory-startup: the extension's wheels).
-BOOTSTRAP = "\n".join((
-    "import importlib, os, sys, types",
-    "a = sys.argv[sys.argv.index('--') + 1:]",
-    "sys.path[:0] = [p for p in os.environ.get('MOCAP_BATCH_PATHS', '').split(os.pathsep) if p]",
-    "pkg = types.ModuleType('markerless_mocap')",
-    "pkg.__path__, pkg.__file__, pkg.__package__ = [a[0]], os.path.join(a[0], '__init__.py'), 'markerless_mocap'",
-    "sys.modules['markerless_mocap'] = pkg",
-    "code = importlib.import_module('markerless_mocap.headless.batch_child').main(a[1:])",
-    "sys.stdout.flush(); sys.stderr.flush()",
-    "os._exit(code)",
-))
-
-
 def add_arguments(p):
     p.add_argument("manifest", metavar="MANIFEST", help="TOML manifest: [defaults], then [[take]] tables")
     p.add_argument("--workers", type=int, default=None, metavar="N",
@@ -93,9 +76,9 @@ def tracker_command(python=None):
     bpy = sys.modules.get("bpy")
     binary = getattr(getattr(bpy, "app", None), "binary_path", "") if bpy else ""
     if binary and python is None:
-        return [binary, "-b", "--factory-startup", "--python-exit-code", "1", "--python-expr", BOOTSTRAP,
-                "--", ROOT], {"MOCAP_BATCH_PATHS": os.pathsep.join(p for p in sys.path if p)}
-    return [python or sys.executable, "-c", BOOTSTRAP, "--", ROOT], {}
+        return [binary, "-b", "--factory-startup", "--python-exit-code", "1", "--python-expr", B.BOOTSTRAP,
+                "--", ROOT, "batch_child"], {"MOCAP_BATCH_PATHS": os.pathsep.join(p for p in sys.path if p)}
+    return [python or sys.executable, "-c", B.BOOTSTRAP, "--", ROOT, "batch_child"], {}
 
 
 def load(manifest):
@@ -259,3 +242,22 @@ def run(args):
     print(B.format_table(ordered))
     print(f"\nsummary: {summary_file}")
     return 1 if any(r["status"] == "failed" for r in ordered) else 0
+
+
+def main(argv):
+    """``batch`` run from :data:`core.batch.BOOTSTRAP` (the Blender panel's subprocess): exit
+    codes as ``cli.py``'s."""
+    p = argparse.ArgumentParser(prog="batch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as ex:
+        return int(ex.code or 0)
+    try:
+        return run(args)
+    except MocapInputError as ex:
+        print(f"error: {ex}", file=sys.stderr, flush=True)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr, flush=True)
+        return 130

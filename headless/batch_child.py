@@ -7,7 +7,7 @@ the folder is swapped into place whole (``core.batch.commit_folder``).  A failur
 output folder as it was.  Exit codes as ``cli.py``'s: 2 for a refused input (``error:``
 line), 1 for an unexpected error (traceback).
 
-Run through :data:`headless.batch.BOOTSTRAP` (``python -c`` with the bpy module, or
+Run through :data:`core.batch.BOOTSTRAP` (``python -c`` with the bpy module, or
 ``blender -b --python-expr``), which makes the add-on's folder importable as a package.
 """
 import argparse
