@@ -17,7 +17,7 @@ STAMP313 := $(VENV313)/.installed
 # an older environment (opencv-contrib-python-headless) is not left with two of them.
 OTHER_OPENCV := opencv-contrib-python-headless opencv-contrib-python opencv-python
 
-.PHONY: env env313 test test311 test313 demo bench extension clean
+.PHONY: env env313 test test311 test313 demo bench bench-batch extension clean
 
 env: $(STAMP)
 
@@ -56,6 +56,10 @@ demo: env
 
 bench: env
 	$(PY) bench/bench.py $(BENCH_ARGS)
+
+# cli.py batch: the same takes on 1 worker, then 2 (bench/batch_bench.py --help)
+bench-batch: env
+	$(PY) bench/batch_bench.py $(BENCH_ARGS)
 
 # One zip per platform in dist/ (each with SciPy for Python 3.11 and 3.13, OpenCV, and the
 # person detector for 3.11: mediapipe and requirements-detector.txt).
