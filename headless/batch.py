@@ -62,9 +62,7 @@ def add_arguments(p):
 
 def known_switches():
     """``{dest: is_flag}`` of the ``track`` options a manifest key may set."""
-    from . import track
-    p = argparse.ArgumentParser()
-    track.add_arguments(p)
+    p = track_parser()
     return {a.dest: isinstance(a, (argparse._StoreTrueAction, argparse._StoreFalseAction))
             for a in p._actions if a.dest not in ("help",)}
 
@@ -81,9 +79,31 @@ def tracker_command(python=None):
     return [python or sys.executable, "-c", B.BOOTSTRAP, "--", ROOT, "batch_child"], {}
 
 
+class _Parser(argparse.ArgumentParser):
+    """``track``'s parser refusing with MocapInputError instead of exiting."""
+
+    def error(self, message):
+        raise MocapInputError(message)
+
+
+def track_parser():
+    from . import track
+    p = _Parser(prog="track", add_help=False)
+    track.add_arguments(p)
+    return p
+
+
 def load(manifest):
-    """The manifest's takes, checked against ``track``'s options."""
-    return B.load_manifest(manifest, known_switches())
+    """The manifest's takes, checked against ``track``'s options: unknown keys, and values its
+    parser refuses (``model = 18``), are refused naming the take before anything runs."""
+    takes = B.load_manifest(manifest, known_switches())
+    parser = track_parser()
+    for take in takes:
+        try:
+            parser.parse_args(B.track_argv(take, take.out))
+        except MocapInputError as e:
+            raise MocapInputError(f"manifest {os.path.abspath(manifest)}, take {take.name!r}: {e}") from None
+    return takes
 
 
 def _dashboard_note(client):
@@ -106,6 +126,7 @@ class _Progress:
 
     def __init__(self, total, quiet=False):
         self.total, self.quiet, self.finished = total, quiet, 0
+        self.starts = {}                     # take -> tracker processes started (a retry: 2)
         self.lock = threading.Lock()
 
     def say(self, text):
@@ -115,7 +136,10 @@ class _Progress:
     def event(self, event):
         msg = event[1] if isinstance(event, tuple) else event
         if msg.get("event") == "start":
-            self.say(f"{msg['take']}: started on {msg.get('worker')}")
+            with self.lock:
+                self.starts[msg["take"]] = self.starts.get(msg["take"], 0) + 1
+                again = " again" if self.starts[msg["take"]] > 1 else ""
+            self.say(f"{msg['take']}: started{again} on {msg.get('worker')}")
         elif msg.get("event") == "frame" and not self.quiet:
             of = f"/{msg['of']}" if msg.get("of") else ""
             self.say(f"{msg['take']}: frame {msg['frame']} ({msg['done']}{of})")
@@ -155,7 +179,10 @@ def _start(args, n_todo):
     import dask
     from distributed import Client, LocalCluster
     if args.scheduler:
-        return Client(args.scheduler, timeout="20s"), None
+        try:
+            return Client(args.scheduler, timeout="20s"), None
+        except (OSError, TimeoutError) as e:
+            raise MocapInputError(f"--scheduler {args.scheduler}: no Dask scheduler answers there ({e})") from e
     n = args.workers or os.cpu_count() or 1
     if n < 1:
         raise MocapInputError(f"--workers {n}: give 1 or more")
@@ -197,6 +224,8 @@ def run(args):
             where = args.scheduler or "a local cluster"
             print(f"{len(todo)} of {len(takes)} takes to track on {where} ({extra['workers']} workers)", flush=True)
             print(_dashboard_note(client), flush=True)
+            if not extra["workers"]:
+                print(f"no worker yet: the takes wait for workers (`dask worker {args.scheduler}`)", flush=True)
             if args.scheduler:
                 try:
                     n = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.allowed_failures)
@@ -224,6 +253,7 @@ def run(args):
                 else:
                     row = B.summary_row(take, "failed", error=result.get("error"))
                     row["log_tail"] = result.get("tail", [])[-20:]
+                row["attempts"] = progress.starts.get(take.name)
                 rows[take.name] = row
                 progress.finished_take(row)
             try:

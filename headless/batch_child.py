@@ -59,6 +59,11 @@ def _register_addon():
     return mod
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise MocapInputError(f"the take's track options: {message}")
+
+
 def track_one(take):
     """Track ``take`` into a temporary folder and swap it in; returns the stamped report."""
     from . import track
@@ -66,7 +71,7 @@ def track_one(take):
     tmp = work_folder(take)
     try:
         inner = os.path.join(tmp, "out")        # track's own temporary folder goes into tmp too
-        parser = argparse.ArgumentParser(prog="track")
+        parser = _Parser(prog="track")
         track.add_arguments(parser)
         args = parser.parse_args(track_argv(take, inner))
         t0 = time.perf_counter()
@@ -94,9 +99,6 @@ def main(argv):
         return 0
     except MocapInputError as ex:
         print(f"error: {ex}", file=sys.stderr, flush=True)
-        return 2
-    except SystemExit as ex:                       # argparse refusing the take's switches
-        print(f"error: the take's track options were refused (exit {ex.code})", file=sys.stderr, flush=True)
         return 2
     except Exception:  # noqa: BLE001 - reported with its traceback, the batch goes on
         traceback.print_exc()

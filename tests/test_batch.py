@@ -146,6 +146,15 @@ def test_batch_refuses_a_bad_manifest_before_anything_runs(tmp_path):
     assert not os.path.exists(tmp_path / "m_summary.json")
 
 
+def test_values_tracks_parser_refuses_are_refused_before_anything_runs(tmp_path):
+    from markerless_mocap.headless import batch as hb
+    m = _write(tmp_path / "m.toml", "[[take]]\nname = 'a'\ncalib = 'c.toml'\nvideos = ['v.mp4']\nmodel = 18\n")
+    with pytest.raises(MocapInputError, match=r"take 'a': argument --model: invalid choice: '?18"):
+        hb.load(m)
+    switches = hb.known_switches()
+    assert switches["no_blend"] is True and switches["work_actor_px"] is False and "out" in switches
+
+
 # ------------------------------------------------------------------ a real cluster
 def _free_port():
     with socket.socket() as s:
@@ -253,8 +262,9 @@ def test_cluster_loses_a_worker_and_every_good_take_is_written_once(tmp_path):
     assert "missing/cam01.mp4" in status["broken"]["error"] and "does not exist" in status["broken"]["error"]
     assert not os.path.exists(tmp_path / "results" / "broken")
     # the take on the killed worker was started again on the other one
-    starts = [ln for ln in out.splitlines() if ": started on " in ln]
+    starts = [ln for ln in out.splitlines() if ": started on " in ln or ": started again on " in ln]
     assert len(starts) > len(names), out
+    assert sorted(status[n]["attempts"] for n in names)[-1] == 2, out
     ref_trc = (ref / "take.trc").read_text()
     for n in ("t1", "t2", "t3"):
         d = tmp_path / "results" / n
