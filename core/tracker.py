@@ -7,9 +7,11 @@
   then everything, thesis fig 5.29-5.30).
 * Confidence: every FrameResult carries a per-joint confidence in [0, 1] from the same
   evaluation as the loss-of-track figures (``core.confidence``).
-* Loss of track: a frame is *lost* when the median model-to-image distance of the
-  visible contour samples exceeds ``lost_residual_px`` or the fraction of visible
-  samples within ``near_px`` of an image contour falls below ``lost_fraction``.
+* Loss of track: a frame is *lost* when the whole model is off the images (the median
+  model-to-image distance of the visible contour samples exceeds ``lost_residual_px``,
+  the fraction of visible samples within ``near_px`` of an image contour falls below
+  ``lost_fraction``, or the silhouettes' outline near the model below ``lost_coverage``),
+  or when one limb is lost (``lost_outline``, ``lost_limb_ratio``; docs/method.md §7.2).
 """
 from dataclasses import dataclass, field
 
@@ -101,7 +103,10 @@ class TrackerConfig:
     prediction_damping: float = 0.0
     lost_residual_px: float = 6.0
     near_px: float = 3.0
-    lost_fraction: float = 0.4
+    #: a gross test, like ``lost_coverage``: a model shifted 5 cm or turned 20 degrees off
+    #: the actor leaves at most a quarter of its samples near a contour, while good frames
+    #: keep 54-73% on renders and 36-47% on real footage (docs/benchmarks.md, 2026-12-19)
+    lost_fraction: float = 0.3
     w_init_joints: float = 300.0    #: per metre, 3-D init-joint term on the first frame
     #: a frame is lost when less than this fraction of the silhouettes' outline is near a
     #: visible model contour (:func:`contour_coverage`): the whole model off the images
