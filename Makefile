@@ -17,7 +17,7 @@ STAMP313 := $(VENV313)/.installed
 # an older environment (opencv-contrib-python-headless) is not left with two of them.
 OTHER_OPENCV := opencv-contrib-python-headless opencv-contrib-python opencv-python
 
-.PHONY: env env313 test test311 test313 demo bench bench-batch extension clean
+.PHONY: env env313 lint test test311 test313 demo bench bench-batch extension clean
 
 env: $(STAMP)
 
@@ -45,8 +45,12 @@ $(STAMP313): requirements-313.txt
 # the cheap NumPy-heavy core files: tests/conftest.py says which and why).
 test: test311 test313
 
-test311: env
+test311: env lint
 	$(PY) -m pytest -q --rootdir=tests tests
+
+# ruff with pyproject.toml's rules, on the whole tree (part of `make test`)
+lint: env
+	$(VENV)/bin/ruff check .
 
 test313: env313
 	$(PY313) -m pytest -q --rootdir=tests -m both_pythons tests

@@ -31,7 +31,7 @@ def take_table(name, take_dir):
 
     def q(p):
         return json.dumps(p)
-    lines = [f"[[take]]", f"name = {q(name)}", f"calib = {q(os.path.join(take_dir, 'calib.toml'))}",
+    lines = ["[[take]]", f"name = {q(name)}", f"calib = {q(os.path.join(take_dir, 'calib.toml'))}",
              "videos = [" + ", ".join(q(os.path.join(take_dir, "videos", c + ".mp4")) for c in cams) + "]"]
     if os.path.isdir(os.path.join(take_dir, "plates")):
         lines.append("plates = [" + ", ".join(q(os.path.join(take_dir, "plates", c + ".mp4")) for c in cams) + "]")

@@ -91,7 +91,7 @@ class CleanReport:
         s = (f"{self.action!r} from {self.source_action!r}: {self.frames} frames, {self.flips_repaired} "
              f"flipped value(s) repaired, keys {self.keys_before} -> {self.keys_after}; {self.limits_text}")
         if self.contact_frames:
-            s += (f"; planted frames " + ", ".join(f"{k} {v}" for k, v in self.contact_frames.items())
+            s += ("; planted frames " + ", ".join(f"{k} {v}" for k, v in self.contact_frames.items())
                   + f", foot slide {self.slide_before_mm:.1f} -> {self.slide_after_mm:.1f} mm")
         return s
 
