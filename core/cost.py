@@ -29,6 +29,7 @@ import numpy as np
 from . import rims as rm
 from . import skeleton as sk
 from .features import bilinear
+from .lm import least_squares_lm
 
 
 @dataclass
@@ -380,45 +381,35 @@ def levenberg_marquardt(cost, pose, free, x0=None, max_iter=20, rng=None, tol=1e
                         redraw=True):
     """Minimise ``|cost(pose, x).r|^2`` over the DOFs ``free`` (bool (44,)).
 
-    Own LM (Marquardt's diagonal scaling) so that the image-point subsets can be
-    re-drawn at every iteration as the thesis does: a trial step is accepted by
-    comparing costs on the *same* subsets.  Returns (x, info dict).
+    LM with Marquardt's diagonal scaling (:func:`core.lm.least_squares_lm`) so that the
+    image-point subsets can be re-drawn at every iteration as the thesis does (its
+    ``on_iteration`` hook; ``redraw=False``: drawn once): a trial step is accepted by
+    comparing costs on the *same* subsets.  Damping: ``lam0``, x4 after a rejected step,
+    /3 (at least 1e-7) after an accepted one, 8 trials per iteration; stops when no trial
+    lowers the cost, or when an accepted step lowers it by less than ``tol`` (relative)
+    and moves no DOF by 1e-3 or more.  Returns (x (44,), info dict: iterations,
+    evaluations, cost_history, lambda).
     """
     rng = rng or np.random.default_rng(0)
     x = np.zeros(sk.N_DOF) if x0 is None else np.asarray(x0, float).copy()
-    lam = lam0
     fi = np.nonzero(free)[0]
-    it = 0
-    n_eval = 0
-    history = []
-    for it in range(max_iter):
+
+    def full(z):                 # the free DOFs z (len(fi),) into the 44-vector
+        xf = x.copy()
+        xf[fi] = z
+        return xf
+
+    def fun(z, jac):
+        ev = cost(pose, full(z), jac=jac)
+        return ev.r, (ev.J[:, fi] if jac else None)
+
+    def redraw_subsets(_z):
         if redraw or cost.subsets is None:
             cost.draw_subsets(rng)
-        ev = cost(pose, x, jac=True)
-        n_eval += 1
-        f0 = float(ev.r @ ev.r)
-        J = ev.J[:, fi]
-        A = J.T @ J
-        g = J.T @ ev.r
-        dA = np.diag(A).copy()
-        dA = np.maximum(dA, 1e-9 * max(dA.max(), 1e-12))
-        improved = False
-        for _ in range(8):
-            step = np.linalg.solve(A + lam * np.diag(dA), -g)
-            xt = x.copy()
-            xt[fi] += step
-            evt = cost(pose, xt, jac=False)
-            n_eval += 1
-            f1 = float(evt.r @ evt.r)
-            if f1 < f0:
-                x = xt
-                lam = max(lam / 3.0, 1e-7)
-                improved = True
-                break
-            lam *= 4.0
-        history.append(f0)
-        if not improved:
-            break
-        if (f0 - f1) < tol * f0 and np.abs(step).max() < 1e-3:
-            break
-    return x, {"iterations": it + 1, "evaluations": n_eval, "cost_history": history, "lambda": lam}
+
+    z, info = least_squares_lm(fun, x[fi], max_iter=max_iter, max_trials=8, lam0=lam0, lam_up=4.0,
+                               lam_down=3.0, lam_min=1e-7, diag_floor=1e-9, ftol=tol, xtol=1e-3,
+                               on_iteration=redraw_subsets)
+    # "iterations" as before the shared solver: 1 for max_iter=0 too
+    return full(z), {"iterations": max(info["iterations"], 1), "evaluations": info["evaluations"],
+                     "cost_history": info["cost_history"], "lambda": info["lambda"]}
