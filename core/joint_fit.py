@@ -15,6 +15,7 @@ import numpy as np
 
 from . import skeleton as sk
 from .joints import REQUIRED_INIT_JOINTS
+from .lm import least_squares_lm
 
 
 def _mean_len(J, a, b):
@@ -90,7 +91,12 @@ def root_from_joints(joints):
 
 
 def fit_pose_to_joints(skel, joints, pose0=None, iters=30, prior=1e-3):
-    """LM fit of the 44 DOF to 3-D joints (dict name -> (3,)).  Returns (Pose, rms metres)."""
+    """LM fit of the 44 DOF to 3-D joints (dict name -> (3,)).  Returns (Pose, rms metres).
+
+    Three passes of :func:`core.lm.least_squares_lm` (each from the last pass's pose):
+    one trial per iteration, damping 1e-3, /3 after an accepted step, x5 after a rejected
+    one, ``diag(A) + 1e-9``; a pass stops when a step (accepted or not) moves no DOF by
+    1e-7.  Residuals: joint positions (metres) and ``prior`` times the joint angles."""
     names = [n for n in joints if n in sk.JOINT_SEGMENT]
     target = np.array([joints[n] for n in names], float)
     segs = np.array([sk.JOINT_SEGMENT[n] for n in names])
@@ -99,26 +105,21 @@ def fit_pose_to_joints(skel, joints, pose0=None, iters=30, prior=1e-3):
         pose0 = sk.Pose(R, t, np.zeros(sk.N_ANGLES))
         # start the arms hanging half way out (A-pose) so the fit picks the right branch
     pose = pose0.copy()
+    J_prior = np.hstack([np.zeros((sk.N_ANGLES, 6)), prior * np.eye(sk.N_ANGLES)])
+
+    def residuals(x, jac, pose):
+        kin = sk.forward_kinematics(skel, pose, x)
+        P = kin.o[segs]
+        r = np.concatenate([(P - target).ravel(), prior * x[6:]])
+        if not jac:
+            return r, None
+        Jp = kin.point_jacobian(P, segs).reshape(-1, sk.N_DOF)
+        return r, np.vstack([Jp, J_prior])
+
     for _ in range(3):
-        x = np.zeros(sk.N_DOF)
-        lam = 1e-3
-        for _ in range(iters):
-            kin = sk.forward_kinematics(skel, pose, x)
-            P = kin.o[segs]
-            r = np.concatenate([(P - target).ravel(), prior * x[6:]])
-            Jp = kin.point_jacobian(P, segs).reshape(-1, sk.N_DOF)
-            J = np.vstack([Jp, np.hstack([np.zeros((sk.N_ANGLES, 6)), prior * np.eye(sk.N_ANGLES)])])
-            A = J.T @ J
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), -J.T @ r)
-            kin2 = sk.forward_kinematics(skel, pose, x + step)
-            r2 = np.concatenate([(kin2.o[segs] - target).ravel(), prior * (x + step)[6:]])
-            if r2 @ r2 < r @ r:
-                x = x + step
-                lam /= 3
-            else:
-                lam *= 5
-            if np.abs(step).max() < 1e-7:
-                break
+        x, _ = least_squares_lm(lambda x, jac, pose=pose: residuals(x, jac, pose), np.zeros(sk.N_DOF),
+                                max_iter=iters, max_trials=1, lam0=1e-3, lam_up=5, lam_down=3,
+                                diag_shift=1e-9, xtol=1e-7, xtol_rejected=True, stop_on_failure=False)
         pose = pose.apply(x)
     kin = sk.forward_kinematics(skel, pose)
     rms = float(np.sqrt(np.mean(np.sum((kin.o[segs] - target) ** 2, axis=1))))
