@@ -11,6 +11,7 @@ Units: metres (world), pixels (image, (0, 0) = centre of the top-left pixel).
 import numpy as np
 
 from .errors import MocapInputError
+from .lm import least_squares_lm
 
 
 def _projection_matrix(cam):
@@ -39,38 +40,28 @@ def refine_point(cams, uv, X0, iters=15):
     """Gauss-Newton (Levenberg damping) on the reprojection error of one point.
 
     cams : V cameras, uv (V, 2) observed (distorted) pixels, X0 (3,) start.
+    :func:`core.lm.least_squares_lm` with one trial per iteration: damping 1e-4, /10 (at
+    least 1e-9) after an accepted step, x10 after a rejected one, ``diag(A) + 1e-12``;
+    stops on an accepted step under 1e-9 m or when the damping passes 1e6.
     Returns (X (3,), residuals (V, 2) pixels).
     """
     uv = np.asarray(uv, float)
     X = np.asarray(X0, float).copy()
 
-    def resid(Xp):
+    def resid(Xp, jac=True):     # residuals (2V,) and their Jacobian (2V, 3), both always
         out = np.empty((len(cams), 2))
         J = np.empty((len(cams), 2, 3))
         for i, c in enumerate(cams):
             p, Jc = c.project_jacobian(Xp[None])
             out[i] = p[0] - uv[i]
             J[i] = Jc[0]
-        return out, J
+        return out.ravel(), J.reshape(-1, 3)
 
-    r, J = resid(X)
-    lam = 1e-4
-    for _ in range(iters):
-        Jf = J.reshape(-1, 3)
-        A = Jf.T @ Jf
-        g = Jf.T @ r.ravel()
-        step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
-        r2, J2 = resid(X + step)
-        if (r2 ** 2).sum() < (r ** 2).sum():
-            X, r, J = X + step, r2, J2
-            lam = max(lam / 10, 1e-9)
-            if np.abs(step).max() < 1e-9:
-                break
-        else:
-            lam *= 10
-            if lam > 1e6:
-                break
-    return X, r
+    X, info = least_squares_lm(resid, X, max_iter=iters, max_trials=1, lam0=1e-4, lam_up=10,
+                               lam_down=10, lam_min=1e-9, lam_max=1e6, diag_shift=1e-12, xtol=1e-9,
+                               stop_on_failure=False, sqnorm=lambda r: (r ** 2).sum())
+    r = info["r"] if info["r"] is not None else resid(X)[0]
+    return X, r.reshape(-1, 2)
 
 
 def triangulate_point(cams, uv, refine=True):
