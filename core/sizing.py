@@ -52,6 +52,7 @@ from .errors import MocapInputError
 from .features import bilinear
 from .fileio import atomic_write_text, read_json
 from .joint_fit import fit_pose_to_joints, fit_skeleton_to_joints
+from .lm import least_squares_lm
 
 # ============================================================================ skeleton from joints
 
@@ -112,7 +113,11 @@ def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, pr
     Levenberg-Marquardt over ``[lengths (9), x_1 (44), ..., x_F (44)]``: analytic pose
     Jacobian (chain), central-difference length Jacobian (cheap: 23 segments); weak
     priors keep joint angles and unmeasured lengths put.  Left and right share their
-    lengths (symmetric).  Returns (Skeleton, list of Pose, rms metres).
+    lengths (symmetric).  :func:`core.lm.least_squares_lm` with 6 trials per iteration:
+    damping 1e-3, /3 (at least 1e-9) after an accepted step, x5 after a rejected one, x10
+    after one making a length <= 0; ``diag(A) + 1e-12``; stops when an accepted step
+    lowers the cost by less than 1e-10 (relative).  Returns (Skeleton, list of Pose, rms
+    metres).
     """
     if not joint_frames:
         raise MocapInputError("fit_skeleton_multi: no joint frames")
@@ -127,7 +132,7 @@ def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, pr
     p_prior = p.copy()
     poses = [fit_pose_to_joints(skel, J)[0] for J in joint_frames]
     F, D, P = len(joint_frames), sk.N_DOF, len(p)
-    lam = 1e-3
+    nj = len(names) * 3
 
     def full(pv, xs):
         s = sk.Skeleton.from_lengths(lengths_from_params(pv, base))
@@ -135,10 +140,10 @@ def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, pr
         pri = [prior_lengths * (pv - p_prior)] + [prior_angles * x[6:] for x in xs]
         return np.concatenate([r] + pri), s, kins, segs
 
-    xs = [np.zeros(D) for _ in range(F)]
-    r, skel, kins, segs = full(p, xs)
-    for _ in range(iters):
-        nj = len(names) * 3
+    def split(z):                # [lengths (P), x_1 (D), ..., x_F (D)] -> (p, [x_f])
+        return z[:P], [z[P + f * D:P + (f + 1) * D] for f in range(F)]
+
+    def jacobian(pv, xs, r, kins, segs):
         J = np.zeros((len(r), P + F * D))
         # pose blocks (analytic)
         for f, kin in enumerate(kins):
@@ -148,35 +153,30 @@ def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, pr
         for i in range(P):
             e = np.zeros(P)
             e[i] = 1e-5
-            rp = full(p + e, xs)[0]
-            rmn = full(p - e, xs)[0]
+            rp = full(pv + e, xs)[0]
+            rmn = full(pv - e, xs)[0]
             J[:, i] = (rp - rmn) / 2e-5
         # prior rows for the angles
         row = F * nj + P
         for f in range(F):
             J[row:row + sk.N_ANGLES, P + f * D + 6:P + (f + 1) * D] = prior_angles * np.eye(sk.N_ANGLES)
             row += sk.N_ANGLES
-        A = J.T @ J
-        g = J.T @ r
-        dA = np.diag(A) + 1e-12
-        improved = False
-        for _ in range(6):
-            step = np.linalg.solve(A + lam * np.diag(dA), -g)
-            p2 = p + step[:P]
-            xs2 = [x + step[P + f * D:P + (f + 1) * D] for f, x in enumerate(xs)]
-            if np.any(p2 <= 0):
-                lam *= 10
-                continue
-            r2, skel2, kins2, _ = full(p2, xs2)
-            if r2 @ r2 < r @ r:
-                done = (r @ r - r2 @ r2) < 1e-10 * max(r @ r, 1e-12)
-                p, xs, r, skel, kins = p2, xs2, r2, skel2, kins2
-                lam = max(lam / 3, 1e-9)
-                improved = True
-                break
-            lam *= 5
-        if not improved or done:
-            break
+        return J
+
+    def fun(z, jac):             # the Jacobian lazily: built only at accepted points
+        pv, xs = split(z)
+        r, _, kins, segs = full(pv, xs)
+        return r, (lambda: jacobian(pv, xs, r, kins, segs))
+
+    def propose(z, step):        # lengths stay positive
+        zt = z + step
+        return None if np.any(zt[:P] <= 0) else zt
+
+    z0 = np.concatenate([p] + [np.zeros(D)] * F)
+    z, _ = least_squares_lm(fun, z0, max_iter=iters, max_trials=6, lam0=1e-3, lam_up=5,
+                            lam_up_infeasible=10, lam_down=3, lam_min=1e-9, diag_shift=1e-12,
+                            ftol=1e-10, ftol_floor=1e-12, propose=propose)
+    p, xs = split(z)
     poses = [pose.apply(x) for pose, x in zip(poses, xs)]
     skel = sk.Skeleton.from_lengths(lengths_from_params(p, base))
     res, _, _ = _joint_residuals(skel, poses, [np.zeros(D)] * F, joint_frames, names)
