@@ -545,41 +545,29 @@ class ColourCost:
 
 def colour_sizing(skel, body, frames, cfg=None):
     """Minimise :class:`ColourCost` over (a, b, taper) of every group by LM (samples
-    re-selected each iteration).  Returns (Body, info dict)."""
+    re-selected each iteration: :func:`core.lm.least_squares_lm`'s ``on_iteration``, which
+    stops when none is left).  6 trials per iteration, damping 1e-2, /3 (at least 1e-6)
+    after an accepted step, x4 after a rejected or unphysical one (semi-axes < 5 mm, taper
+    outside [0.3, 1.6]); diagonal floored at 1e-9 of its largest entry; stops when no trial
+    lowers the cost.  Returns (Body, info dict)."""
     cfg = cfg or SizingConfig()
     cost = ColourCost(skel, body, frames, cfg)
-    q = cost.q0.copy()
-    lam = 1e-2
-    hist = []
-    for _ in range(cfg.iters):
-        n = cost.freeze(q)
-        if n == 0:
-            break
-        r, J = cost(q)
-        f0 = float(r @ r)
-        hist.append(f0)
-        A = J.T @ J
-        g = J.T @ r
-        dA = np.maximum(np.diag(A), 1e-9 * max(np.diag(A).max(), 1e-12))
-        ok = False
-        for _ in range(6):
-            step = np.linalg.solve(A + lam * np.diag(dA), -g)
-            qt = q.ravel() + step
-            qt3 = qt.reshape(-1, 3)
-            # keep sizes physical: semi-axes >= 5 mm, taper in [0.3, 1.6], step <= 30 %
-            if np.any(qt3[:, :2] < 0.005) or np.any(qt3[:, 2] < 0.3) or np.any(qt3[:, 2] > 1.6):
-                lam *= 4
-                continue
-            rt, _ = cost(qt, jac=False)
-            if rt @ rt < f0:
-                q = qt.reshape(-1, 3)
-                lam = max(lam / 3, 1e-6)
-                ok = True
-                break
-            lam *= 4
-        if not ok:
-            break
-    return cost.body_for(q), {"cost_history": hist, "groups": len(cost.groups)}
+
+    def no_samples(q):
+        return cost.freeze(q.reshape(-1, 3)) == 0
+
+    def propose(q, step):
+        qt = q + step
+        qt3 = qt.reshape(-1, 3)
+        # keep sizes physical: semi-axes >= 5 mm, taper in [0.3, 1.6]
+        if np.any(qt3[:, :2] < 0.005) or np.any(qt3[:, 2] < 0.3) or np.any(qt3[:, 2] > 1.6):
+            return None
+        return qt
+
+    q, info = least_squares_lm(cost, cost.q0.ravel(), max_iter=cfg.iters, max_trials=6, lam0=1e-2,
+                               lam_up=4, lam_down=3, lam_min=1e-6, diag_floor=1e-9, propose=propose,
+                               on_iteration=no_samples)
+    return cost.body_for(q), {"cost_history": info["cost_history"], "groups": len(cost.groups)}
 
 
 def size_body(tracker, frames, rounds=2, cfg=None, colour=True):
