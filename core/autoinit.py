@@ -38,6 +38,7 @@ from . import skeleton as sk
 from .cost import ChamferCost, bounds_excess
 from .errors import MocapInputError
 from .hierarchy import ALL, HIERARCHY
+from .lm import least_squares_lm
 from .orientation import _hier_fit, heading, orientation_search, score_fit
 from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, _closing, background_models, learnt_from_take, observe,
                        segmenter_on, track_frames, with_pixel_scale, working_rig)
@@ -124,8 +125,11 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
     that different skeletons can be differenced, plus a prior of weight ``prior`` per
     centimetre tying each length to its start (lengths the images do not constrain stay
     put).  Length columns by central differences (+-2 mm: skeleton and cone layout
-    rebuilt, visibility recomputed), pose columns analytic; LM, length steps clipped to
-    3 cm.  Returns (skel, body, poses).
+    rebuilt, visibility recomputed), pose columns analytic; LM
+    (:func:`core.lm.least_squares_lm`: the subsets redrawn as ``on_iteration``), length
+    steps clipped to 3 cm, 5 trials per iteration, damping 1e-2, /3 (at least 1e-6) after
+    an accepted step, x4 after a rejected one, diagonal floored at 1e-9 of its largest
+    entry; stops when no trial lowers the cost.  Returns (skel, body, poses).
     """
     rng = rng or np.random.default_rng(0)
     skel, body = tracker.skel, tracker.body
@@ -155,17 +159,25 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
         rs.append(prior * 100 * (pv[sel] - p0[sel]))
         return np.concatenate(rs), Js
 
-    xs = [np.zeros(D) for _ in range(F)]
-    lam = 1e-2
-    for _ in range(iters):
-        _, _, cs = costs(p)
-        subsets = []
+    def embed(z):                # [the lengths sel (P), x_1 (D), ..., x_F (D)] -> (p, [x_f])
+        pv = p.copy()
+        pv[sel] = z[:P]
+        return pv, [z[P + f * D:P + (f + 1) * D] for f in range(F)]
+
+    subsets = []
+
+    def redraw(z):               # one subset draw per frame and iteration, at the current lengths
+        _, _, cs = costs(embed(z)[0])
+        subsets[:] = []
         for c in cs:
             c.draw_subsets(rng)
             subsets.append(c.subsets)
-        r, Js = resid(p, xs, subsets, jac=True)
-        if r is None:
-            break
+
+    def fun(z, jac):
+        pv, xs = embed(z)
+        r, Js = resid(pv, xs, subsets, jac=jac)
+        if r is None or not jac:
+            return r, None
         n = len(r)
         J = np.zeros((n, P + F * D))
         row = 0
@@ -174,32 +186,22 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
             row += len(Jf)
         J[row:, :P] = prior * 100 * np.eye(P)
         for i, pi in enumerate(sel):
-            e = np.zeros(len(p))
+            e = np.zeros(len(pv))
             e[pi] = 2e-3
-            rp, _ = resid(p + e, xs, subsets)
-            rm_, _ = resid(p - e, xs, subsets)
+            rp, _ = resid(pv + e, xs, subsets)
+            rm_, _ = resid(pv - e, xs, subsets)
             if rp is not None and rm_ is not None and len(rp) == n and len(rm_) == n:
                 J[:row, i] = (rp - rm_)[:row] / 4e-3
-        A = J.T @ J
-        g = J.T @ r
-        dA = np.maximum(np.diag(A), 1e-9 * max(np.diag(A).max(), 1e-12))
-        f0 = float(r @ r)
-        ok = False
-        for _ in range(5):
-            step = np.linalg.solve(A + lam * np.diag(dA), -g)
-            pt = p.copy()
-            pt[sel] += np.clip(step[:P], -0.03, 0.03)
-            xt = [x + step[P + f * D:P + (f + 1) * D] for f, x in enumerate(xs)]
-            rt, _ = resid(pt, xt, subsets)
-            if rt is not None and rt @ rt < f0:
-                p, xs = pt, xt
-                lam = max(lam / 3, 1e-6)
-                ok = True
-                break
-            lam *= 4
-        if not ok:
-            break
-    s, b, _ = costs(p)
+        return r, J
+
+    def propose(z, step):        # length steps clipped to 3 cm
+        return np.concatenate([z[:P] + np.clip(step[:P], -0.03, 0.03), z[P:] + step[P:]])
+
+    z0 = np.concatenate([p[sel]] + [np.zeros(D)] * F)
+    z, _ = least_squares_lm(fun, z0, max_iter=iters, max_trials=5, lam0=1e-2, lam_up=4, lam_down=3,
+                            lam_min=1e-6, diag_floor=1e-9, propose=propose, on_iteration=redraw)
+    pf, xs = embed(z)
+    s, b, _ = costs(pf)
     poses = [pose.apply(x) for pose, x in zip(poses, xs)]
     tracker.skel, tracker.body = s, b
     return s, b, poses
