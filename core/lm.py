@@ -4,19 +4,21 @@
 vector and its Jacobian.  Each fit keeps its own damping policy, stopping rules, step
 bounds and per-iteration work, as parameters and hooks:
 
-================================  ======  =====  ======  ========  ========  =====================
-fit                               trials  lam0   up      down/min  damping   stop
-================================  ======  =====  ======  ========  ========  =====================
-core.cost.levenberg_marquardt     8       1e-3   x4      /3, 1e-7  floor     tol and step < 1e-3
-core.joint_fit.fit_pose_to_joints 1       1e-3   x5      /3, --    +1e-9     step < 1e-7 (any)
-core.sizing.fit_skeleton_multi    6       1e-3   x5/x10  /3, 1e-9  +1e-12    decrease < 1e-10
-core.sizing.colour_sizing         6       1e-2   x4      /3, 1e-6  floor     --
-core.autoinit.refine_lengths      5       1e-2   x4      /3, 1e-6  floor     --
-core.triangulate.refine_point     1       1e-4   x10     /10, 1e-9 +1e-12    step < 1e-9, lam > 1e6
-================================  ======  =====  ======  ========  ========  =====================
+=================================  ======  ====  ========  =========  =======  ==============================
+fit                                trials  lam0  up        down, min  damping  stops also when
+=================================  ======  ====  ========  =========  =======  ==============================
+core.cost.levenberg_marquardt      8       1e-3  x4        /3, 1e-7   floor    decrease < tol and step < 1e-3
+core.joint_fit.fit_pose_to_joints  1       1e-3  x5        /3, --     +1e-9    step < 1e-7 (accepted or not)
+core.sizing.fit_skeleton_multi     6       1e-3  x5 / x10  /3, 1e-9   +1e-12   decrease < 1e-10
+core.sizing.colour_sizing          6       1e-2  x4        /3, 1e-6   floor    no samples left (hook)
+core.autoinit.refine_lengths       5       1e-2  x4        /3, 1e-6   floor    --
+core.triangulate.refine_point      1       1e-4  x10       /10, 1e-9  +1e-12   step < 1e-9, lam > 1e6
+=================================  ======  ====  ========  =========  =======  ==============================
 
 (up: after a rejected step / after an infeasible one; floor: ``diag_floor=1e-9``; +e:
-``diag_shift=e``.)  The tracker's LM redraws its random image-point subsets at every
+``diag_shift=e``; decrease: relative, of an accepted step.)  The loops of several trials
+stop when no trial of an iteration lowers the cost; the one-trial loops go on with more
+damping.  The tracker's LM redraws its random image-point subsets at every
 iteration (``on_iteration``), the lengths-from-images fit too; the colour sizing re-selects
 its samples there and stops when none is left.  No SciPy: ``scipy.optimize.least_squares``
 can neither compare a trial step on the residuals of the same subsets, nor redraw them
