@@ -122,6 +122,11 @@ class TrackerConfig:
     #: leaves outline unexplained too, but every limb of the model supported).  How both
     #: were chosen: docs/benchmarks.md, 2026-12-19
     lost_limb_ratio: float = 0.6
+    #: ... or while the model's rims are poorly supported as a whole (near fraction under
+    #: this): a model fitted onto the silhouettes turned the wrong way explains much of
+    #: them with every limb alike (the gross tests above do not see it; 0.4 was the near
+    #: fraction's own threshold before, which flags good frames of real footage alone)
+    lost_outline_near: float = 0.4
     #: multiplies ``near_px``, ``lost_residual_px`` (and the automatic start's refusal
     #: threshold): they were set where the actor is 230-410 px tall; None = 1 (the pipeline
     #: entry points set it from the cameras for larger actors, core.pipeline.pixel_scale)
@@ -481,7 +486,8 @@ class Tracker:
             depth, _ = self.collisions.max_penetration(sk.forward_kinematics(self.skel, pose), self.body,
                                                        tolerated=False)
         limb, ratio = weakest_limb(joint_conf)
-        limb_lost = ev.unexplained_m > self.cfg.lost_outline * self.stature and ratio < self.cfg.lost_limb_ratio
+        limb_lost = (ev.unexplained_m > self.cfg.lost_outline * self.stature
+                     and (ratio < self.cfg.lost_limb_ratio or frac < self.cfg.lost_outline_near))
         lost = ((not np.isfinite(med)) or med > self.cfg.lost_residual_px * self.cfg.px
                 or frac < self.cfg.lost_fraction
                 or cov < self.cfg.lost_coverage
