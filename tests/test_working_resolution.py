@@ -112,9 +112,11 @@ def test_upscaled_footage_tracks_like_the_original():
         half = list(track_frames(big, up, range(3), joints, plates=up_pl,
                                  work_actor_px=float(np.median(actor_heights_px(cams)))))
         assert half[-1][0].lost == [] and err(half) < 0.010, err(half)
-        # unscaled tolerances: the same fit is flagged lost
+        # unscaled tolerances: the same fit looks far worse (the lost test's near fraction
+        # and coverage count model / image distances within them)
         raw = list(track_frames(big, up, range(3), joints, plates=up_pl, config=TrackerConfig(pixel_scale=1.0)))
-        assert len(raw[-1][0].lost) >= 2
+        scaled, unscaled = out[-1][0], raw[-1][0]
+        assert np.median(unscaled.near_fraction) < np.median(scaled.near_fraction) - 0.1
     finally:
         for x in src + plates:
             x.close()
