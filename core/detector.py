@@ -328,3 +328,46 @@ def detect_start_joints(cameras, images, min_visibility=0.5):
             kps.append(det.detect(img).keypoints)
     joints, info = triangulate_detections(cameras, kps, min_visibility=min_visibility)
     return joints, info, kps
+
+
+def detect_start(cameras, images, frame, min_visibility=0.5):
+    """The detector start of one frame (the command line's ``--init detect``, Blender's
+    Detect Start Pose): :func:`detect_start_joints` on ``images`` (one per camera, BGR, at
+    the cameras' resolution), checked like an init joints file.  Returns ``(joints,
+    report)``, report = {"frame", "cameras_with_person" (names), "per_camera" (name ->
+    joints it gave to the triangulation, None where no person was found), "joints" (the
+    triangulation's info: per joint its cameras and rms_px, and "swapped")}.  Raises
+    MocapInputError naming the cameras that saw the actor and the required joints fewer
+    than two cameras saw."""
+    from .joints import REQUIRED_INIT_JOINTS
+    joints, info, kps = detect_start_joints(cameras, images, min_visibility=min_visibility)
+    seen = [c.name for c, k in zip(cameras, kps) if k is not None]
+    missing = [n for n in REQUIRED_INIT_JOINTS if n not in joints]
+    if missing:
+        raise MocapInputError(f"frame {frame}: the person detector found the actor in "
+                              f"{', '.join(seen) or 'no camera'}; joints {', '.join(missing)} are not seen by two "
+                              f"cameras")
+    per_camera = {}
+    for c, k in zip(cameras, kps):
+        per_camera[c.name] = None if k is None else sum(
+            1 for n, v in info.items() if n != "swapped" and c.name in v["cameras"])
+    return joints, {"frame": int(frame), "cameras_with_person": seen, "per_camera": per_camera, "joints": info}
+
+
+def describe_start(report):
+    """One line per camera of :func:`detect_start`'s report: what the detector found there
+    ("cam01: 14 joints", "cam02: no person", a left / right swap undone)."""
+    swapped = {}
+    for group, names in (report["joints"].get("swapped") or {}).items():
+        for n in names:
+            swapped.setdefault(n, []).append(group)
+    lines = []
+    for name, n in report["per_camera"].items():
+        if n is None:
+            lines.append(f"{name}: no person")
+            continue
+        text = f"{name}: {n} joint{'' if n == 1 else 's'}"
+        if swapped.get(name):
+            text += f" (left / right of the {' and '.join(swapped[name])} swapped back)"
+        lines.append(text)
+    return lines

@@ -70,6 +70,14 @@ def load_init_joints(path, cameras=None):
     return int(d.get("frame", 0)), joints
 
 
+def save_init_joints(path, frame, joints, digits=4):
+    """Write ``joints`` (dict name -> (3,) m) as an init joints file of ``frame`` (what
+    :func:`load_init_joints` reads; metres rounded to ``digits`` decimals), atomically."""
+    atomic_write_text(path, json.dumps({"frame": int(frame), "units": "m",
+                                        "joints": {n: [round(float(x), digits) for x in v]
+                                                   for n, v in joints.items()}}, indent=1))
+
+
 def background_models(plates, sources, frames, n_median=15):
     """One BackgroundModel per camera, from its plate or (no plate) from the take itself.
 
@@ -386,7 +394,7 @@ def scaled_sources(work_cams, scales, sources, plates=None):
 RIG_SHIFT_FRACTION = 0.01
 
 
-def check_rig(cameras, sources, frames, joints, bgs, segmenter=False, mode="auto", n_frames=8):
+def check_rig(cameras, sources, frames, joints, bgs, segmenter=False, mode="auto", n_frames=8, read_images=None):
     """The rig checked, and refined if asked, on the take's silhouettes before tracking
     (``core.rig_refine``).
 
@@ -402,7 +410,9 @@ def check_rig(cameras, sources, frames, joints, bgs, segmenter=False, mode="auto
     the first check's), "off" (a camera's evident shift exceeds the threshold),
     "threshold_px", "frames"} plus :func:`core.rig_refine.refine_rig`'s "cameras",
     "search" and "agreement_before" / "agreement_after" when refined, and "rotations": per camera the (3, 3) rotation
-    applied (new R = rotation @ old R)."""
+    applied (new R = rotation @ old R).  ``read_images``: callable(frame) -> one image per
+    camera, for frames that are not the sources' own indices (Blender's scene frames
+    through the cameras' offsets); default ``[s.read(frame) for s in sources]``."""
     from .rig_refine import candidate_voxels, evident_shift, refine_rig, rig_agreement
     if mode not in ("off", "check", "on", "auto"):
         raise MocapInputError(f"refine_rig {mode!r}: expected off, check, on or auto")
@@ -410,16 +420,16 @@ def check_rig(cameras, sources, frames, joints, bgs, segmenter=False, mode="auto
         return cameras, None
     frames = list(frames)
     pick = sorted({frames[int(i)] for i in np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round()})
+    read = read_images or (lambda f: [s.read(f) for s in sources])
     sils = []
     if segmenter:
         from .detector import PersonDetector
         with _closing([PersonDetector(video=False) for _ in cameras]) as dets:
             for f in pick:
-                sils.append([d.detect(s.read(f)).mask > 0.5 for d, s in zip(dets, sources)])
+                sils.append([d.detect(img).mask > 0.5 for d, img in zip(dets, read(f))])
     else:
         for f in pick:
-            images = [s.read(f) for s in sources]
-            sils.append([o.sil for o in observe(images, cameras, bgs)])
+            sils.append([o.sil for o in observe(read(f), cameras, bgs)])
     P = np.array(list(joints.values()), float)
     lo, hi = P.min(0) - 0.6, P.max(0) + 0.6
     lo[2], hi[2] = P[:, 2].min() - 0.15, P[:, 2].max() + 0.35
@@ -477,9 +487,29 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     ``init_joints`` (or the joints of ``pose0``); its report is ``state.rig``.
     """
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
-    cfg = take_config(config, cameras, sources)
+    skel, body, pose0, rms = take_start(skel, body, pose0, init_joints, model)
+    start = prepare_take(cameras, sources, frames, skel, pose0, plates=plates, init_joints=init_joints,
+                         config=config, bgs=bgs, segmenter=segmenter, refine_rig=refine_rig)
+    state = TakeResult(skel=skel, body=body, init_rms_m=rms, config=start.config, rig=start.rig)
+    tracker = Tracker(skel, body, start.config)
+    yield from track_loop(tracker, state, frames, lambda fi: [s.read(fi) for s in sources], start.cameras,
+                          start.bgs, pose0, plates=plates, init_joints=init_joints, model_prior=model_prior,
+                          segmenter=segmenter)
+
+
+def take_start(skel=None, body=None, pose0=None, init_joints=None, model=17, check_lengths=True):
+    """The skeleton, cones and first pose a take starts from, the same for the command line
+    (:func:`track_frames`) and Blender's track job: ``(skel, body, pose0, rms)``.
+
+    From ``init_joints`` alone the skeleton is sized to them
+    (``joint_fit.fit_skeleton_to_joints``) and the pose fitted to them; given a skeleton
+    and joints (and no ``pose0``), the pose is fitted to the joints with the skeleton's
+    lengths, and with ``check_lengths`` a skeleton whose lengths are off the joints' by
+    more than :data:`MAX_MODEL_LENGTH_MISMATCH` is refused (it is not this actor's model);
+    without ``body`` the generic cones of ``model`` (17 / 24) are made.  ``rms``: the joint
+    fit's residual (m), None when ``pose0`` was given."""
     rms = None
-    if skel is not None and init_joints is not None:
+    if check_lengths and skel is not None and init_joints is not None:
         off = length_mismatch(skel, init_joints)
         if off > MAX_MODEL_LENGTH_MISMATCH:
             raise MocapInputError(f"the body model's segment lengths differ from those the init joints measure "
@@ -492,31 +522,65 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
     if body is None:
         body = bd.make_body(skel, model)
     if pose0 is None:
+        if init_joints is None:
+            raise ValueError("take_start needs a first pose or init joints")
         pose0, rms = fit_pose_to_joints(skel, init_joints)
-    state = TakeResult(skel=skel, body=body, init_rms_m=rms, config=cfg)
+    return skel, body, pose0, rms
+
+
+@dataclass
+class TakeStart:
+    """What :func:`prepare_take` found before the first frame."""
+    cameras: list                 #: the cameras to track with (refined when the rig was refined)
+    bgs: list                     #: one background model per camera (None: the segmenter's masks instead)
+    config: object                #: the TrackerConfig of the take (:func:`take_config`)
+    rig: dict = None              #: :func:`check_rig`'s report (the rig checked / refined), or None
+
+
+def prepare_take(cameras, sources, frames, skel, pose0, plates=None, init_joints=None, config=None, bgs=None,
+                 segmenter="auto", refine_rig="off", read_images=None):
+    """Everything a take does between its inputs and its first frame, the same for the
+    command line (:func:`track_frames`) and Blender's track job
+    (``blender.take_inputs.track_take``): returns a :class:`TakeStart`.
+
+    ``cameras``, ``sources``, ``plates`` at the working resolution (:func:`working_rig`),
+    ``sources`` numbered as the take (a camera's frame offset already applied: their
+    ``frame_count`` frames are those every camera has); ``frames``: the frames to track, read
+    with ``read_images(frame)`` (one image per camera; default each source's
+    ``read(frame)``).  In order:
+
+    * the tracker's configuration (:func:`take_config`: pixel tolerances for these cameras,
+      the footage's frame rate);
+    * the backgrounds: ``bgs`` when given, else none where the person segmenter replaces a
+      background learnt from the take (:func:`segmenter_on`), else
+      :func:`background_models` (the plates, or the take);
+    * ``refine_rig`` (``"off"``, ``"check"``, ``"on"``, ``"auto"``): :func:`check_rig` on the
+      ``init_joints`` (or the joints of ``skel`` at ``pose0``), on the person segmenter's
+      masks when it can run, else on the plates' silhouettes; a background learnt from the
+      take may hold the actor, and its silhouettes would "find" the rig off: the check is
+      then skipped (the report says why).
+    """
+    cfg = take_config(config, cameras, sources)
     if bgs is None and learnt_from_take(plates) and segmenter_on(segmenter, plates):
         bgs = [None] * len(cameras)         # the segmenter's masks replace a background learnt from the take
     if bgs is None:
         bgs = background_models(plates, sources, frames)
+    rig = None
     if refine_rig != "off":
         region = init_joints if init_joints else dict(zip(TRC_JOINTS, sk.joint_positions(
             skel, sk.forward_kinematics(skel, pose0), TRC_JOINTS)))
         from .detector import available
         # the segmenter's masks when it can run (no shadows, nothing of the room), else the
-        # plates' silhouettes; a background learnt from the take may hold the actor, and its
-        # silhouettes would "find" the rig off: the check is then skipped
+        # plates' silhouettes
         use_seg = segmenter != "off" and available()
         if use_seg or not learnt_from_take(plates):
-            cameras, state.rig = check_rig(cameras, sources, frames, region, bgs, segmenter=use_seg,
-                                           mode=refine_rig)
+            cameras, rig = check_rig(cameras, sources, frames, region, bgs, segmenter=use_seg, mode=refine_rig,
+                                     read_images=read_images)
         else:
-            state.rig = {"mode": refine_rig, "refined": False,
-                         "skipped": "no plate and no person segmenter: a background learnt from the take "
-                                    "is no measure of the rig"}
-    tracker = Tracker(skel, body, cfg)
-    yield from track_loop(tracker, state, frames, lambda fi: [s.read(fi) for s in sources], cameras, bgs,
-                          pose0, plates=plates, init_joints=init_joints, model_prior=model_prior,
-                          segmenter=segmenter)
+            rig = {"mode": refine_rig, "refined": False,
+                   "skipped": "no plate and no person segmenter: a background learnt from the take "
+                              "is no measure of the rig"}
+    return TakeStart(list(cameras), bgs, cfg, rig)
 
 
 def segmenter_on(segmenter, plates):

@@ -27,7 +27,6 @@ written into a temporary folder and moved into DIR at the end, so a failure leav
 half-written output (and an existing DIR's other files untouched).
 """
 import dataclasses
-import json
 import os
 import shutil
 import sys
@@ -39,9 +38,8 @@ import numpy as np
 from ..core.calib_io import load_calibration
 from ..core.confidence import CSV_FILE as CONFIDENCE_CSV
 from ..core.errors import FootageError, MocapInputError
-from ..core.fileio import atomic_write_text
-from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, track_frames,
-                             working_cameras, write_take_outputs)
+from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, save_init_joints,
+                             track_frames, working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
 from ..core.tracker import config_from_switches
 from ..core.video import (align_footage, fit_cameras_to_footage, open_footage, open_plate, parse_frame_range,
@@ -220,24 +218,18 @@ def _rig_outcome(rig, cameras, out_dir):
 
 def _detect_start(cameras, sources, frames, report):
     """``--init detect``: the first frame's joints from the person detector in every camera
-    (``core.detector.detect_start_joints``), checked like an init joints file; what it saw
-    goes to ``report["detector_start"]``."""
+    (``core.detector.detect_start``, as Blender's Detect Start Pose), checked like an init
+    joints file; what it saw goes to ``report["detector_start"]``."""
     from ..core import detector
-    from ..core.joints import REQUIRED_INIT_JOINTS
     if not detector.available():
         raise MocapInputError(f"--init detect: {detector.unavailable_reason()}; give --init-joints or --init auto")
     f0 = frames[0]
     images = [s.read(f0) for s in sources]
-    joints, info, kps = detector.detect_start_joints(cameras, images)
-    missing = [n for n in REQUIRED_INIT_JOINTS if n not in joints]
-    if missing:
-        seen = [c.name for c, k in zip(cameras, kps) if k is not None]
-        raise MocapInputError(f"--init detect: frame {f0}: the person detector found the actor in "
-                              f"{', '.join(seen) or 'no camera'}; joints {', '.join(missing)} are not seen by two "
-                              f"cameras: give --init-joints (joints clicked in two views and triangulated)")
-    report["detector_start"] = {"frame": int(f0), "cameras_with_person": [c.name for c, k in zip(cameras, kps)
-                                                                          if k is not None],
-                                "joints": info}
+    try:
+        joints, report["detector_start"] = detector.detect_start(cameras, images, f0)
+    except MocapInputError as e:
+        raise MocapInputError(f"--init detect: {e}: give --init-joints (joints clicked in two views and "
+                              f"triangulated)") from e
     return joints
 
 
@@ -339,10 +331,7 @@ def run(args):
                                                   "calibration": os.path.abspath(calib[0]),
                                                   "videos": [os.path.abspath(v) for v in videos]})
         if start_joints is not None:
-            atomic_write_text(os.path.join(tmp, START_JOINTS),
-                              json.dumps({"frame": int(frames[0]), "units": "m",
-                                          "joints": {n: [round(float(x), 4) for x in v]
-                                                     for n, v in start_joints.items()}}, indent=1))
+            save_init_joints(os.path.join(tmp, START_JOINTS), frames[0], start_joints)
         if not args.no_blend:
             from ..blender.scene import write_take_blend
             write_take_blend(os.path.join(tmp, "take.blend"), cameras, videos, state, fps)
