@@ -26,6 +26,7 @@ OPERATOR_NAMES = (
     "initialise",
     "auto_init",
     "track",
+    "apply_refined_rig",
     "clean",
     "retarget",
     "bone_map",

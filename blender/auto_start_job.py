@@ -102,6 +102,7 @@ def apply_auto_start(scene, inp, skel, body, pose, report):
     obj["mocap_init_pose"] = [float(v) for v in pose.as_vector()]
     obj["mocap_init_residual"] = float(min(report["residual_px"], 1e3))
     obj["mocap_auto_init"] = json.dumps(report)
+    body_io.store_init_joints(obj, None)      # a start from the silhouettes, no joints
     scene.mocap.body_object = obj
     scene.mocap.initialised = True
     return obj

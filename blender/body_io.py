@@ -10,6 +10,9 @@ What is stored where (all survive save / load):
                             ``armature.store_body`` (metres); editing these and running
                             ``mocap.update_cones`` rebuilds the meshes
 ``obj["mocap_init_*"]``     written by ``mocap.initialise``: frame, pose vector (44,), residual
+``obj["mocap_init_joints"]`` the joints (JSON, metres) the pose was initialised from (a joints
+                            file, joint markers, the detector), absent for a posed armature:
+                            Track fits its first pose to them, as the command line does
 ``obj["mocap_keep_sizes"]`` the cones are this actor's (loaded model, asset): not re-sized
 ==========================  =================================================================
 
@@ -42,6 +45,29 @@ def store_model(obj, skel, body, model):
     obj["mocap_lengths"] = {k: float(v) for k, v in skel.lengths.items()}
     obj["mocap_model"] = int(model)
     obj["mocap_cone_names"] = list(body.names)
+
+
+INIT_JOINTS = "mocap_init_joints"
+
+
+def store_init_joints(obj, joints):
+    """Keep the joints (dict name -> (3,) m) the body was initialised from on ``obj``
+    (:data:`INIT_JOINTS`, JSON at full precision); None removes them (a pose set by hand)."""
+    import json
+    if joints is None:
+        if INIT_JOINTS in obj:
+            del obj[INIT_JOINTS]
+        return
+    obj[INIT_JOINTS] = json.dumps({str(n): [float(x) for x in np.asarray(v, float)] for n, v in joints.items()})
+
+
+def read_init_joints(obj):
+    """The joints of :func:`store_init_joints` (dict name -> (3,) array), or None."""
+    import json
+    text = obj.get(INIT_JOINTS) if obj is not None else None
+    if not text:
+        return None
+    return {n: np.asarray(v, float) for n, v in json.loads(str(text)).items()}
 
 
 def is_body(obj):

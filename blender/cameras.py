@@ -40,7 +40,7 @@ from ..core.blender_camera import blender_to_opencv, opencv_to_blender
 from ..core.camera import Camera
 from ..core.errors import MocapInputError
 
-__all__ = ["sync_rig", "read_rig", "use_camera", "find_rig_objects", "DEFAULT_COLLECTION"]
+__all__ = ["sync_rig", "read_rig", "use_camera", "find_rig_objects", "set_camera_pose", "DEFAULT_COLLECTION"]
 
 DEFAULT_COLLECTION = "Mocap Rig"
 K_TOL_PX = 1e-3
@@ -111,6 +111,16 @@ def _apply(obj, cam, index):
     data["mocap_R"] = [float(v) for v in cam.R.ravel()]
     data["mocap_t"] = [float(v) for v in cam.t]
     return p
+
+
+def set_camera_pose(obj, cam):
+    """Move the camera object ``obj`` (of the rig) to ``cam``'s pose (``R``, ``t``): its
+    ``matrix_world`` and the stored ``mocap_R`` / ``mocap_t``; lens, sensor and the other
+    stored values are left as they are (the same intrinsics)."""
+    p = opencv_to_blender(cam)
+    obj.matrix_world = Matrix(p["matrix_world"].tolist())
+    obj.data["mocap_R"] = [float(v) for v in cam.R.ravel()]
+    obj.data["mocap_t"] = [float(v) for v in cam.t]
 
 
 def use_camera(scene, obj):

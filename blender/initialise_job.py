@@ -8,13 +8,20 @@ The starting pose comes from (``source``):
   cameras on the current frame, triangulated (``blender.joint_markers``), then the 44 DOF
   fitted to them (``core.tracker.fit_pose_to_joints``);
 * ``FILE``: an init-joints JSON (``{"frame": 0, "units": "m", "joints": {...}}``); its
-  ``frame`` is the take frame (scene frame = scene start + frame), the scene jumps there.
+  ``frame`` is the take frame (scene frame = scene start + frame), the scene jumps there;
+* ``DETECT`` (``mocap.detect_start``, the button for ``--init detect``): the learned person
+  detector on every camera's full-resolution image of the current frame, its keypoints
+  triangulated (``core.detector.detect_start``), in the worker; then as from a joints file.
 
 Then (``fit_images``) the hierarchical image fit on that frame (``Tracker.initialise`` on
 the frame's observations: background from the camera's plate if it has one, else learnt
 from the footage).  The result is keyed on that frame, stored on the armature
 (``mocap_init_frame`` / ``mocap_init_pose`` / ``mocap_init_residual``, read by Track) and
-``scene.mocap.initialised`` is set.
+``scene.mocap.initialised`` is set.  The joints of a start from joints (``FILE``,
+``MARKERS``, ``DETECT``) are kept on the armature too (``blender.body_io.store_init_joints``):
+Track fits its first pose to them and keeps them in the first frame's fit, as the command
+line does with ``--init-joints`` (so the same joints give the same take); an armature pose
+start clears them.
 
 Three parts, so the fit can run in a worker thread (``blender.jobs``):
 :func:`read_initialise` reads the scene (main thread; every input error is raised here,
@@ -28,6 +35,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..core import detector
 from ..core.errors import MocapInputError
 from ..core.joints import REQUIRED_INIT_JOINTS
 from ..core.pipeline import load_init_joints
@@ -36,7 +44,7 @@ from . import body_io
 from . import joint_markers
 from .jobs import Job
 from .rig_io import rig_objects
-from .take_inputs import TakeInputs, fit_frame, read_inputs
+from .take_inputs import TakeInputs, fit_frame, full_resolution_images, read_inputs
 
 SOURCES = (
     ('ARMATURE', "Armature Pose", "The armature as posed on the current frame"),
@@ -70,6 +78,7 @@ class InitialiseInputs:
     fit_images: bool = True
     config: object = None
     jump: bool = False            #: the scene jumps to ``frame`` (FILE: the file's frame)
+    detect: bool = False          #: the joints come from the person detector (DETECT), in the worker
 
 
 def read_initialise(scene, obj, source='ARMATURE', filepath="", fit_images=True, config=None):
@@ -88,6 +97,10 @@ def read_initialise(scene, obj, source='ARMATURE', filepath="", fit_images=True,
     elif source == 'MARKERS':
         frame = scene.frame_current
         joints = marker_joints(scene, frame, inputs.cameras)
+    elif source == 'DETECT':
+        if not detector.available():
+            raise MocapInputError(f"detect start pose: {detector.unavailable_reason()}")
+        frame = scene.frame_current
     elif source == 'ARMATURE':
         frame = scene.frame_current
         pose = body_io.read_pose(obj, skel)
@@ -96,22 +109,30 @@ def read_initialise(scene, obj, source='ARMATURE', filepath="", fit_images=True,
     if frame not in inputs.valid_frames():
         raise MocapInputError(f"initialise: frame {frame} has no footage in every camera")
     return InitialiseInputs(obj.name, int(frame), skel, body, inputs, pose, joints, bool(fit_images), config,
-                            jump=source == 'FILE')
+                            jump=source == 'FILE', detect=source == 'DETECT')
 
 
 def compute_initialise(inp, progress=None):
     """The initial pose of :class:`InitialiseInputs` ``inp``: ``(pose, info)`` with ``info``
-    a dict (``joint_rms_m``, ``residual_px``, ``lost``).  No bpy.  ``progress``: optional
-    callable(fraction, message) between the steps (it may raise to stop there)."""
+    a dict (``joint_rms_m``, ``residual_px``, ``lost``, ``joints``: those the pose was fitted
+    to or None, and for ``DETECT`` ``detector``: ``core.detector.detect_start``'s report).
+    No bpy.  ``progress``: optional callable(fraction, message) between the steps (it may
+    raise to stop there)."""
     progress = progress or (lambda f, m: None)
-    info = {"joint_rms_m": None, "residual_px": None, "lost": None}
+    info = {"joint_rms_m": None, "residual_px": None, "lost": None, "joints": inp.joints}
     pose = inp.pose
-    if inp.joints is not None:
-        progress(0.0, "pose from the joints")
-        pose, info["joint_rms_m"] = fit_pose_to_joints(inp.skel, inp.joints)
+    lo = 0.0
+    if inp.detect:
+        progress(0.0, f"person detector on frame {inp.frame}")
+        images = full_resolution_images(inp.inputs, inp.frame)
+        info["joints"], info["detector"] = detector.detect_start(inp.inputs.cameras, images, inp.frame)
+        lo = 0.3
+    if info["joints"] is not None:
+        progress(lo, "pose from the joints")
+        pose, info["joint_rms_m"] = fit_pose_to_joints(inp.skel, info["joints"])
     if inp.fit_images:
         res = fit_frame(inp.inputs, inp.frame, inp.skel, inp.body, pose, inp.config,
-                        progress=lambda f, m: progress(0.05 + 0.95 * f, m))
+                        progress=lambda f, m: progress(lo + 0.05 + (0.95 - lo) * f, m))
         pose = res.pose
         info["residual_px"], info["lost"] = float(res.residual_px), bool(res.lost)
     progress(1.0, "done")
@@ -133,6 +154,7 @@ def apply_initialise(scene, inp, pose, info):
     obj["mocap_init_pose"] = [float(v) for v in pose.as_vector()]
     obj["mocap_init_residual"] = -1.0 if info["residual_px"] is None else float(
         min(info["residual_px"], 1e3) if np.isfinite(info["residual_px"]) else 1e3)
+    body_io.store_init_joints(obj, info.get("joints", inp.joints))
     scene.mocap.initialised = True
     return obj
 
@@ -146,11 +168,11 @@ def initialise(scene, obj, source='ARMATURE', filepath="", fit_images=True, conf
     return inp.frame, pose, info
 
 
-def initialise_job(scene, obj, source='ARMATURE', filepath="", fit_images=True, config=None):
+def initialise_job(scene, obj, source='ARMATURE', filepath="", fit_images=True, config=None, label="Initialise"):
     """A thread :class:`blender.jobs.Job` initialising ``obj``: read now (raises
     MocapInputError), fitted in the worker; its ``result`` is ``(pose, info)`` and
     ``job.inputs`` the :class:`InitialiseInputs` for :func:`apply_initialise`."""
     inp = read_initialise(scene, obj, source, filepath, fit_images, config)
-    job = Job(lambda j: compute_initialise(inp, j.progress()), label="Initialise", scene=scene)
+    job = Job(lambda j: compute_initialise(inp, j.progress()), label=label, scene=scene)
     job.inputs = inp
     return job

@@ -179,6 +179,26 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
                     "and refit, so the take continues instead of drifting",
         default=True,
     )
+    refine_rig: EnumProperty(
+        name="Refine Rig",
+        description="Before tracking, check the calibration on the take's silhouettes (each camera's "
+                    "silhouettes against the other cameras' visual hull) and track with the cameras that "
+                    "disagree turned about their centres. The camera objects are not moved (Apply Refined "
+                    "Rig does that)",
+        items=(
+            ('auto', "Auto", "Refine when a camera is off by more than 1% of the actor's height in its "
+                             "images (as the command line does by default)"),
+            ('check', "Check", "Measure and warn only: track with the calibration as given"),
+            ('on', "On", "Always refine"),
+            ('off', "Off", "No check: the calibration as given"),
+        ),
+        default='auto',
+    )
+    rig_check: StringProperty(
+        name="Rig Check",
+        description="The last Track's rig check (JSON: shift per camera, the rotations of a refined rig)",
+        default="", options={'HIDDEN'},
+    )
     use_sizing: BoolProperty(
         name="Size Girths",
         description="Scale the cone girths to the first frame's silhouettes before tracking",

@@ -9,11 +9,15 @@ counts and plates (no bpy objects are kept); :func:`frame_observations`,
 Frames.  Scene frame ``f`` reads footage image ``f - scene.frame_start + offset`` of each
 camera (``object.mocap.frame_offset``).
 
-Why not ``core.pipeline.track_frames``: it sizes the skeleton and the cones from joint
-centres itself and initialises from them; here the body is the armature's (edited cone
-sizes, the artist's initialisation), so :func:`track_take` runs the same per-frame loop
-(``core.pipeline.track_loop``, same yield contract) from a given skeleton, body and pose,
-reading each scene frame through the cameras' frame offsets.
+One code path with the command line (``core.pipeline.track_frames``): :func:`track_take`
+runs the same start (``core.pipeline.take_start``: the first pose fitted to the init joints
+when the body was initialised from joints, which then stay in the first frame's fit), the
+same preparation (``core.pipeline.prepare_take``: the tracker's configuration, the
+backgrounds, the rig check / refinement) and the same per-frame loop
+(``core.pipeline.track_loop``, same yield contract); only the body is the armature's (edited
+cone sizes) and each scene frame is read through the cameras' frame offsets.  The
+backgrounds of a take without plates are learnt from the frames every camera has
+(:meth:`TakeInputs.take_sources`), as the command line aligns its footage.
 """
 import os
 from dataclasses import dataclass
@@ -22,9 +26,10 @@ import bpy
 
 from ..core.errors import FootageError, MocapInputError
 from ..core.pipeline import (WORK_ACTOR_PX, TakeResult, background_models, learnt_from_take, observe,
-                             scaled_sources, take_config, track_loop, with_pixel_scale, working_cameras)
+                             prepare_take, scaled_sources, take_start, track_loop, with_pixel_scale,
+                             working_cameras)
 from ..core.tracker import Tracker, TrackerConfig, config_from_switches
-from ..core.video import FrameSource, open_plate
+from ..core.video import FrameSource, OffsetSource, open_plate
 from . import cameras as rig_cameras
 from . import footage as bfootage
 from .rig_io import rig_objects
@@ -94,6 +99,17 @@ class TakeInputs:
             raise
         return scaled_sources(*working_cameras(self.cameras, self.work_actor_px), sources, plates)
 
+    def take_sources(self, sources):
+        """``sources`` (rig order, from :meth:`open`) seen as the take: frame ``k`` of each is
+        its footage image of the ``k``-th scene frame every camera has (offsets applied), all
+        as long as that common range, as the command line aligns its footage
+        (``core.video.align_footage``).  The frame counts are the sources' own."""
+        lo = max(self.scene_start - int(o) for o in self.offsets)
+        hi = min(self.scene_start - int(o) + s.frame_count for o, s in zip(self.offsets, sources))
+        if hi <= lo:
+            raise FootageError("no scene frame has footage in every camera with these frame offsets")
+        return [OffsetSource(s, self.video_index(ci, lo), hi - lo) for ci, s in enumerate(sources)]
+
     def read_images(self, sources, scene_frame):
         imgs = []
         for ci, (cam, src) in enumerate(zip(self.cameras, sources)):
@@ -129,8 +145,27 @@ def read_inputs(scene):
 
 
 def _backgrounds(inputs, sources, plates):
-    n = min(s.frame_count for s in sources)
-    return background_models(None if learnt_from_take(plates) else plates, sources, range(0, n))
+    """One background model per camera: from its plate, else learnt from the frames every
+    camera has (:meth:`TakeInputs.take_sources`)."""
+    take = inputs.take_sources(sources)
+    return background_models(None if learnt_from_take(plates) else plates, take, range(take[0].frame_count))
+
+
+def full_resolution_images(inputs, scene_frame):
+    """Every camera's footage image of one scene frame at the calibration's resolution
+    (what ``inputs.cameras`` see; the working resolution does not apply), the footage
+    closed again.  No bpy."""
+    sources = []
+    try:
+        for cam, p in zip(inputs.cameras, inputs.paths):
+            try:
+                sources.append(FrameSource(p))
+            except MocapInputError as e:
+                raise FootageError(f"footage of camera {cam.name}: {e}") from e
+        return inputs.read_images(sources, scene_frame)
+    finally:
+        for s in sources:
+            s.close()
 
 
 def frame_observations(inputs, scene_frame, progress=None):
@@ -163,21 +198,34 @@ def fit_frame(inputs, scene_frame, skel, body, pose0, config=None, progress=None
 
 
 def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None, model_prior=True,
-               segmenter="auto"):
+               segmenter="auto", init_joints=None, refine_rig="off", check_lengths=False):
     """Generator over ``scene_frames``: yields ``(state, scene_frame, FrameResult, joints
-    (15, 3))`` like ``core.pipeline.track_frames``; ``state`` is the same
-    ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames).
-    ``cancel`` (a ``threading.Event``) is checked before each frame; ``model_prior`` as
+    (15, 3))`` like ``core.pipeline.track_frames``, through the same code
+    (``core.pipeline.take_start``, ``prepare_take``, ``track_loop``); ``state`` is the same
+    ``core.pipeline.TakeResult`` every time (its ``frames`` are scene frames; ``state.rig``
+    the rig check's report, ``state.init_rms_m`` the joint fit's).
+
+    ``init_joints`` (dict name -> (3,) m, the joints the body was initialised from): the
+    first pose is fitted to them (``pose0`` is then not used) and they stay in the first
+    frame's fit, as on the command line; ``check_lengths``: refuse a skeleton whose lengths
+    are not the joints' (a loaded body model: the command line's ``--body-model``).
+    ``refine_rig``: ``core.pipeline.check_rig``'s mode.  ``cancel`` (a ``threading.Event``)
+    is checked before each frame; ``model_prior``, ``segmenter`` as
     ``core.pipeline.track_loop``'s.  No bpy."""
-    cams = inputs.work_cameras
     sources, plates = inputs.open()
     try:
-        cfg = take_config(config, cams, sources)
-        state = TakeResult(skel=skel, body=body, config=cfg)
-        bgs = _backgrounds(inputs, sources, plates)
-        yield from track_loop(Tracker(skel, body, cfg), state, scene_frames,
-                              lambda f: inputs.read_images(sources, f), cams, bgs, pose0, plates=plates,
-                              cancel=cancel, model_prior=model_prior, segmenter=segmenter)
+        skel, body, pose0, rms = take_start(skel, body, None if init_joints else pose0, init_joints,
+                                            check_lengths=check_lengths)
+
+        def read(f):
+            return inputs.read_images(sources, f)
+        start = prepare_take(inputs.work_cameras, inputs.take_sources(sources), scene_frames, skel, pose0,
+                             plates=plates, init_joints=init_joints, config=config, segmenter=segmenter,
+                             refine_rig=refine_rig, read_images=read)
+        state = TakeResult(skel=skel, body=body, init_rms_m=rms, config=start.config, rig=start.rig)
+        yield from track_loop(Tracker(skel, body, start.config), state, scene_frames, read, start.cameras,
+                              start.bgs, pose0, plates=plates, init_joints=init_joints, cancel=cancel,
+                              model_prior=model_prior, segmenter=segmenter)
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()

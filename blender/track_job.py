@@ -11,8 +11,14 @@ which the main thread drains (``TrackJob.drain``, ``blender.jobs``).  On finish 
 per-frame residual as the animated custom property ``mocap_residual`` and each joint's
 confidence (``core.confidence``) as ``mocap_confidence`` on the bone it drives.
 
-The first tracked frame is fitted hierarchically from the initialised pose
-(``Tracker.initialise``), the next ones from the prediction.
+The first tracked frame is fitted hierarchically (``Tracker.initialise``): from the pose
+fitted to the joints the body was initialised from (a joints file, joint markers, the
+detector), which stay in that fit, when it is the initialised frame, as the command line
+does with ``--init-joints``; else from the initialised pose.  The next ones from the
+prediction.  Before the first frame the rig is checked (and refined) as set in the Track
+panel (``scene.mocap.refine_rig``, ``core.pipeline.check_rig``, the command line's
+``--refine-rig``): a refined rig is tracked with, and kept on the scene for the panel and
+``mocap.apply_refined_rig`` (``blender.rig_check``); the camera objects are not moved.
 """
 import dataclasses
 import time
@@ -26,6 +32,7 @@ from ..core.errors import FootageError, MocapInputError
 from ..core.joints import TRC_JOINTS
 from . import anim_export, armature
 from . import body_io
+from . import rig_check
 from .jobs import Job, scene_key
 from .take_inputs import TakeInputs, read_inputs, track_take, tracker_config
 
@@ -63,6 +70,9 @@ class TrackJob(Job):
     config: object = None
     model_prior: bool = True       #: core.pipeline.track_loop's switch
     segmenter: str = "auto"        #: core.pipeline.track_loop's switch (auto: without plates, when it can run)
+    init_joints: dict = None       #: the joints the first pose is fitted to (and kept in its fit), or None
+    refine_rig: str = "auto"       #: core.pipeline.check_rig's mode (the Track panel's Refine Rig)
+    check_lengths: bool = False    #: refuse a body whose lengths are not the init joints' (a loaded model)
     step_hook: object = None
     scene_name: str = ""           #: blender.jobs.scene_key of the scene it was read from
     scene_uid: int = None
@@ -74,6 +84,7 @@ class TrackJob(Job):
     lost: list = field(default_factory=list)
     warnings: list = field(default_factory=list)   #: core.pipeline.start_warning's text, if any
     sized_body: object = None      #: cones sized to the silhouettes on the first frame
+    rig: dict = None               #: core.pipeline.check_rig's report (rig checked / refined), or None
     last_residual: float = -1.0    #: of the last frame drained, capped (the panel's figure)
 
     def __post_init__(self):
@@ -86,11 +97,14 @@ class TrackJob(Job):
 
     def work(self):
         """Worker body: track and post ``("frame", f, pose, residual, lost, joint confidence
-        (15,) or None)`` items (``("body", sized body)`` and ``("warning", text)`` after the
-        first frame)."""
+        (15,) or None)`` items (``("rig", report)``, ``("body", sized body)`` and
+        ``("warning", text)`` with the first frame)."""
         for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
                                            self.pose0, self.config, self.cancel_event,
-                                           self.model_prior, self.segmenter):
+                                           self.model_prior, self.segmenter, init_joints=self.init_joints,
+                                           refine_rig=self.refine_rig, check_lengths=self.check_lengths):
+            if len(state.frames) == 1 and state.rig is not None:
+                self.post(("rig", state.rig))
             if len(state.frames) == 1 and state.body is not self.body:
                 self.post(("body", state.body))
             if len(state.frames) == 1:
@@ -116,6 +130,8 @@ class TrackJob(Job):
             return 1
         if item[0] == "body":
             self.sized_body = item[1]
+        elif item[0] == "rig":
+            self.rig = item[1]
         elif item[0] == "warning":
             self.warnings.append(item[1])
         else:
@@ -163,11 +179,15 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
     pose0 = sk.Pose.from_vector(np.array(obj["mocap_init_pose"], float))
     inputs = read_inputs(scene)
     frames = scene_frames_to_track(scene, inputs, frame_start, frame_end)
+    keep = bool(obj.get(body_io.KEEP_SIZES))      # this actor's model (the command line's --body-model)
     if config is None:
         config = tracker_config(scene.mocap)
-        if obj.get(body_io.KEEP_SIZES):      # this actor's model: its cones stay as they are
+        if keep:                                  # its cones stay as they are
             config = dataclasses.replace(config, size_from_silhouettes=False)
+    # the joints of the start stay in the first frame's fit when that is the initialised frame
+    joints = body_io.read_init_joints(obj) if frames[0] == int(obj.get("mocap_init_frame", frames[0])) else None
     return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config,
+                    init_joints=joints, refine_rig=str(scene.mocap.refine_rig), check_lengths=keep,
                     scene_name=scene.name, scene_uid=scene_key(scene)[1])
 
 
@@ -177,6 +197,8 @@ def finish_job(scene, job):
     job.drain()
     m = scene.mocap
     obj = bpy.data.objects.get(job.object_name) or m.body_object
+    if job.frames:                   # this run's rig check replaces the last one's (none: cleared)
+        rig_check.store(scene, job.rig, job.inputs.cameras)
     m.tracked_frames = len(job.frames)
     m.lost_frames = frame_ranges_text(job.lost)
     if not job.frames:

@@ -6,11 +6,14 @@ only) while this modal operator shows its progress (``scene.mocap.tracked_frames
 ``last_residual`` for the panel, frames per second and time left in the status bar).  ESC,
 right click or the panel's Stop button (``mocap.stop_job``) stop the tracker between
 frames; on finish or stop ``blender.track_job.finish_job`` keys every frame tracked so far
-in a new action.  Under ``bpy.app.background`` the same job runs blocking.
+in a new action.  Under ``bpy.app.background`` the same job runs blocking.  The rig check
+before the first frame (the panel's Refine Rig) is reported: a refined rig was tracked
+with, the camera objects are unchanged (``mocap.apply_refined_rig`` turns them).
 """
 import bpy
 from bpy.props import BoolProperty, IntProperty
 
+from ..blender import rig_check
 from ..blender.jobs import JobOperator, busy_message, job_scene
 from ..blender.take_inputs import track_ready
 from ..blender.track_job import finish_job, make_job
@@ -76,6 +79,9 @@ class MOCAP_OT_track(JobOperator, bpy.types.Operator):
         msg = "{} {} of {} frames".format("Stopped after" if job.cancelled else "Tracked", n, job.total)
         if act is not None:
             msg += f", keyed in action {act.name!r}, last residual {scene.mocap.last_residual:.2f} px"
+        said = rig_check.report_text(rig_check.load(scene)) if job.frames else None
+        if said is not None:
+            self.report({said[0]}, said[1])
         for w in job.warnings:
             self.report({'WARNING'}, w)
         if job.lost:

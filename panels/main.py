@@ -14,6 +14,7 @@ import bpy
 
 from ..blender import body_io
 from ..blender import footage as bfootage
+from ..blender import rig_check
 from ..blender.jobs import active_job
 from ..blender.rig_io import rig_objects
 
@@ -28,6 +29,7 @@ OP_MARK_BODY_ASSET = "mocap.mark_body_asset"
 OP_INITIALISE = "mocap.initialise"
 OP_AUTO_INIT = "mocap.auto_initialise"
 OP_TRACK = "mocap.track"
+OP_APPLY_REFINED_RIG = "mocap.apply_refined_rig"
 OP_CLEAN = "mocap.clean"
 OP_RETARGET = "mocap.retarget"
 OP_EXPORT_MOTION = "mocap.export_motion"
@@ -261,6 +263,16 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
         if m is not None:
             layout.prop(m, "frame_range_source")
             layout.prop(m, "work_actor_px")
+            layout.prop(m, "refine_rig")
+            lines = rig_check.summary_lines(scene)
+            if lines:
+                col = layout.column(align=True)
+                for text, alert in lines:
+                    row = col.row()
+                    row.alert = alert
+                    row.label(text=text, icon='ERROR' if alert else 'CAMERA_DATA')
+                if rig_check.can_apply(rig_check.load(scene)):
+                    operator_button(col, OP_APPLY_REFINED_RIG, "Apply Refined Rig", icon='CHECKMARK')
             col = layout.column(heading="Robustness", align=True)
             col.prop(m, "use_collisions")
             col.prop(m, "use_oriented_edges")

@@ -140,6 +140,7 @@ def test_worker_error_is_reported_and_keeps_frames(ready):
     scene = ready
     job = T.make_job(scene)
     job.inputs.offsets[1] = 2            # camera 2 runs out of footage on the third frame
+    job.refine_rig = "off"               # (the rig check would read that frame before the first)
     job.start()
     job.wait(timeout=120)
     assert job.done and job.error is not None
@@ -289,9 +290,10 @@ def test_blender_tracks_like_the_command_line(ready):
     try:
         idx = [inp.video_index(0, f) for f in frames]
         assert all(inp.video_index(ci, f) == i for ci in range(len(sources)) for f, i in zip(frames, idx))
-        out = list(pl.track_frames(inp.cameras, sources, idx, plates=plates, config=job.config,
-                                   skel=job.skel, body=job.body.copy(), pose0=job.pose0,
-                                   work_actor_px=inp.work_actor_px))
+        assert job.init_joints is not None        # initialised from the joints file: they start the take
+        out = list(pl.track_frames(inp.cameras, sources, idx, job.init_joints, plates=plates, config=job.config,
+                                   skel=job.skel, body=job.body.copy(), work_actor_px=inp.work_actor_px,
+                                   refine_rig=job.refine_rig))
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()
