@@ -357,3 +357,91 @@ def test_track_modal_shows_progress_and_the_stop_button_keeps_the_frames_tracked
     assert job.cancelled and job.frames == [scene.frame_start]
     assert list(obj.animation_data.action["mocap_frames"]) == [scene.frame_start]
     assert any(m.startswith("Stopped after 1 of 4 frames") for _, m in op.reports)
+
+
+# ------------------------------------------------------------------ one code path with the command line
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEMO = os.path.join(ROOT, "data", "demo_take")
+DEMO_CAMS = ("cam01", "cam02", "cam03", "cam05")
+
+
+def test_the_command_line_and_the_track_operator_track_the_same_take_alike(scene, tmp_path, monkeypatch):
+    """Issue 17: `cli.py track --init-joints` and Blender's Import Rig / Import Footage / Build
+    Body and Initialise Pose from the joints file / Track, on the same calibration, footage,
+    plates and joints file, at the same working resolution, with Refine Rig auto on both
+    (the default): the same rig check, the same refined rig, the same joints (the command
+    line's TRC has 1e-6 m digits; Blender keys float32 F-curves), the same poses.  The
+    calibration has cam03 turned by 23 px (about 1 degree) so the check finds the rig off
+    and refines it; Blender tracks with the refined cameras and leaves the camera objects as
+    they are until Apply Refined Rig, which turns them as the command line's
+    calib_refined.toml."""
+    import json
+    import subprocess
+    import sys
+
+    from markerless_mocap.blender import anim_export, rig_check
+    from markerless_mocap.blender import track_job
+    from markerless_mocap.blender.cameras import read_rig
+    from markerless_mocap.blender.rig_io import rig_objects
+    from markerless_mocap.core import skeleton as sk
+    from markerless_mocap.core.calib_io import load_calibration, save_toml
+    from markerless_mocap.core.joints import TRC_JOINTS
+    from markerless_mocap.core.rig_refine import rotate_camera
+    from markerless_mocap.core.trc import read_trc
+    from markerless_mocap.operators import track as op_module
+    calib = str(tmp_path / "calib.toml")
+    cams = load_calibration(os.path.join(DEMO, "calib.toml"))
+    cams[2] = rotate_camera(cams[2], (20.0, -12.0))
+    save_toml(cams, calib)
+    init = os.path.join(DEMO, "gt", "init_joints.json")
+    work_px, n = 150, 3
+    # the command line
+    out = tmp_path / "cli"
+    args = ["track", "--calib", calib, "--init-joints", init, "--frames", f"0:{n}", "--work-actor-px", str(work_px),
+            "--refine-rig", "auto", "--no-blend", "--no-report", "--quiet", "--out", str(out)]
+    for c in DEMO_CAMS:
+        args += ["--video", os.path.join(DEMO, "videos", f"{c}.mp4"), "--plate", os.path.join(DEMO, "plates", f"{c}.mp4")]
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *args], capture_output=True, text=True,
+                       timeout=900, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((out / "report.json").read_text())
+    # Blender, the artist's way (plates found beside the videos, as the studio lays them out)
+    assert bpy.ops.mocap.import_rig(filepath=calib) == {'FINISHED'}
+    assert bpy.ops.mocap.import_footage(directory=os.path.join(DEMO, "videos")) == {'FINISHED'}
+    assert bpy.ops.mocap.build_body(proportions='FILE', filepath=init) == {'FINISHED'}
+    scene.mocap.work_actor_px = work_px
+    assert scene.mocap.refine_rig == 'auto'
+    assert bpy.ops.mocap.initialise(source='FILE', filepath=init) == {'FINISHED'}
+    before = {o.name: np.array(o.matrix_world) for o in rig_objects(scene)}
+    jobs = []
+
+    def make_job(*a, **k):
+        jobs.append(track_job.make_job(*a, **k))
+        return jobs[-1]
+    monkeypatch.setattr(op_module, "make_job", make_job)
+    f0 = scene.frame_start
+    assert bpy.ops.mocap.track(use_custom_range=True, frame_start=f0, frame_end=f0 + n - 1) == {'FINISHED'}
+    job = jobs[0]
+    assert job.frames == list(range(f0, f0 + n)) and job.init_joints is not None
+    # the same rig check, the same rig refined
+    rec = rig_check.load(scene)
+    assert rep["rig_check"]["refined"] and rec["refined"]
+    assert rec["frames"] == [f0 + f for f in rep["rig_check"]["frames"]]        # scene frames: take frames
+    same = {k: v for k, v in rec.items() if k not in ("rotations", "before", "applied", "frames")}
+    assert same == {k: v for k, v in rep["rig_check"].items() if k != "frames"}
+    # the same poses and joints
+    np.testing.assert_allclose([p.as_vector() for p in job.poses], rep["pose_vectors"], atol=1e-9)
+    obj = scene.mocap.body_object
+    _, poses, skel = anim_export.read_poses(obj, frames=job.frames, action=obj.animation_data.action)
+    J = np.array([sk.joint_positions(skel, sk.forward_kinematics(skel, p), TRC_JOINTS) for p in poses])
+    trc = read_trc(str(out / "take.trc"))
+    assert trc["names"] == list(TRC_JOINTS)
+    np.testing.assert_allclose(J, trc["positions"], atol=2e-6)
+    # the camera objects did not move; Apply Refined Rig turns them as calib_refined.toml
+    assert all(np.array_equal(np.array(o.matrix_world), before[o.name]) for o in rig_objects(scene))
+    assert bpy.ops.mocap.apply_refined_rig() == {'FINISHED'}
+    refined = {c.name: c for c in load_calibration(str(out / "calib_refined.toml"))}
+    for c in read_rig(rig_objects(scene), scene=scene):
+        np.testing.assert_allclose(c.R, refined[c.name].R, atol=1e-9)
+        np.testing.assert_allclose(c.center, refined[c.name].center, atol=1e-9)
+    assert not bpy.ops.mocap.apply_refined_rig.poll()           # once
