@@ -8,7 +8,7 @@ rig is what the take is tracked with, as on the command line, but the camera obj
 not moved: the calibration is the artist's (the command line writes ``calib_refined.toml``
 beside it and never overwrites the calibration file).  :func:`store` keeps the check on the
 scene (``scene.mocap.rig_check``, JSON: the per-camera shifts, the rotations found and each
-camera's orientation they were found on); the panel draws :func:`summary_lines`; the
+camera's orientation and centre they were found on); the panel draws :func:`summary_lines`; the
 artist applies the rotations to the camera objects with :func:`apply_refined_rig`, one
 undoable step, refused when a camera was moved since the check.
 """
@@ -23,16 +23,19 @@ from .rig_io import rig_objects
 
 #: a camera turned by more than this (radians, any axis) since the check no longer matches it
 MOVED_TOL_RAD = 1e-6
+#: ... or moved by more than this (metres)
+MOVED_TOL_M = 1e-6
 
 
 def record(rig, cameras):
     """The JSON-able record of ``check_rig``'s report ``rig`` on ``cameras`` (the rig as
     read from the scene, full resolution): the report without its arrays, the rotations
-    by camera name and each camera's world -> camera rotation they apply to."""
+    by camera name and each camera's world -> camera rotation and centre they apply to."""
     rec = {k: v for k, v in rig.items() if k != "rotations"}
     if rig.get("refined"):
         rec["rotations"] = {c.name: np.asarray(R, float).tolist() for c, R in zip(cameras, rig["rotations"])}
-        rec["before"] = {c.name: np.asarray(c.R, float).tolist() for c in cameras}
+        rec["before"] = {c.name: {"R": np.asarray(c.R, float).tolist(), "center": np.asarray(c.center, float).tolist()}
+                         for c in cameras}
         rec["applied"] = False
     return rec
 
@@ -110,10 +113,12 @@ def apply_refined_rig(scene):
     for cam in cams:
         if cam.name not in rot:
             raise MocapInputError(f"apply refined rig: camera {cam.name} was not in the checked rig: track again")
-        dR = np.asarray(before[cam.name]) @ cam.R.T
+        dR = np.asarray(before[cam.name]["R"]) @ cam.R.T
         angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))
-        if angle > MOVED_TOL_RAD:
-            raise MocapInputError(f"apply refined rig: camera {cam.name} was turned since the rig check: track again")
+        shift = np.linalg.norm(np.asarray(before[cam.name]["center"]) - cam.center)
+        if angle > MOVED_TOL_RAD or shift > MOVED_TOL_M:
+            raise MocapInputError(f"apply refined rig: camera {cam.name} was moved since the rig check: track again "
+                                  f"to check the rig as it is now")
     missing = [n for n in rot if n not in {c.name for c in cams}]
     if missing:
         raise MocapInputError(f"apply refined rig: camera(s) {', '.join(missing)} of the checked rig are gone")
