@@ -25,6 +25,7 @@ OPERATOR_NAMES = (
     "body_model",
     "initialise",
     "auto_init",
+    "detect_start",
     "track",
     "apply_refined_rig",
     "clean",

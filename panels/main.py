@@ -12,6 +12,7 @@ Rehearse: ``blender.jobs.active_job``) the main panel shows its progress and a S
 """
 import bpy
 
+from ..core import detector
 from ..blender import body_io
 from ..blender import footage as bfootage
 from ..blender import rig_check
@@ -28,6 +29,7 @@ OP_SAVE_BODY_MODEL = "mocap.save_body_model"
 OP_MARK_BODY_ASSET = "mocap.mark_body_asset"
 OP_INITIALISE = "mocap.initialise"
 OP_AUTO_INIT = "mocap.auto_initialise"
+OP_DETECT_START = "mocap.detect_start"
 OP_TRACK = "mocap.track"
 OP_APPLY_REFINED_RIG = "mocap.apply_refined_rig"
 OP_CLEAN = "mocap.clean"
@@ -249,6 +251,11 @@ class MOCAP_PT_initialise(_MocapStepPanel, bpy.types.Panel):
             op = operator_button(layout, OP_AUTO_INIT, "Automatic Start, This Body", icon='AUTO')
             if op is not None:
                 op.use_body = True
+        operator_button(layout, OP_DETECT_START, "Detect Start Pose", icon='OUTLINER_OB_ARMATURE')
+        if not detector.available():
+            row = layout.row()
+            row.enabled = False
+            row.label(text="Detector unavailable: needs the mediapipe package (Python 3.11)", icon='INFO')
 
 
 class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):

@@ -60,7 +60,7 @@ BOTH_PYTHONS = {
     # Blender-facing
     "test_blender_camera.py", "test_bvh.py", "test_clean_ops.py", "test_export_anim.py",
     "test_extension_install.py", "test_jobs.py", "test_operators_auto_init.py", "test_operators_body.py",
-    "test_operators_body_model.py", "test_operators_footage.py", "test_operators_rig.py",
+    "test_operators_body_model.py", "test_operators_detect_start.py", "test_operators_footage.py", "test_operators_rig.py",
     "test_operators_track.py", "test_operators_retarget.py", "test_register.py", "test_retarget.py",
     "test_studio.py",
     "test_studio_film.py",
