@@ -12,8 +12,10 @@ Rehearse: ``blender.jobs.active_job``) the main panel shows its progress and a S
 """
 import bpy
 
+from ..core import detector
 from ..blender import body_io
 from ..blender import footage as bfootage
+from ..blender import rig_check
 from ..blender.jobs import active_job
 from ..blender.rig_io import rig_objects
 
@@ -27,7 +29,9 @@ OP_SAVE_BODY_MODEL = "mocap.save_body_model"
 OP_MARK_BODY_ASSET = "mocap.mark_body_asset"
 OP_INITIALISE = "mocap.initialise"
 OP_AUTO_INIT = "mocap.auto_initialise"
+OP_DETECT_START = "mocap.detect_start"
 OP_TRACK = "mocap.track"
+OP_APPLY_REFINED_RIG = "mocap.apply_refined_rig"
 OP_CLEAN = "mocap.clean"
 OP_RETARGET = "mocap.retarget"
 OP_EXPORT_MOTION = "mocap.export_motion"
@@ -247,6 +251,11 @@ class MOCAP_PT_initialise(_MocapStepPanel, bpy.types.Panel):
             op = operator_button(layout, OP_AUTO_INIT, "Automatic Start, This Body", icon='AUTO')
             if op is not None:
                 op.use_body = True
+        operator_button(layout, OP_DETECT_START, "Detect Start Pose", icon='OUTLINER_OB_ARMATURE')
+        if not detector.available():
+            row = layout.row()
+            row.enabled = False
+            row.label(text="Detector unavailable: needs the mediapipe package (Python 3.11)", icon='INFO')
 
 
 class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
@@ -261,6 +270,16 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
         if m is not None:
             layout.prop(m, "frame_range_source")
             layout.prop(m, "work_actor_px")
+            layout.prop(m, "refine_rig")
+            lines = rig_check.summary_lines(scene)
+            if lines:
+                col = layout.column(align=True)
+                for text, alert in lines:
+                    row = col.row()
+                    row.alert = alert
+                    row.label(text=text, icon='ERROR' if alert else 'CAMERA_DATA')
+                if rig_check.can_apply(rig_check.load(scene)):
+                    operator_button(col, OP_APPLY_REFINED_RIG, "Apply Refined Rig", icon='CHECKMARK')
             col = layout.column(heading="Robustness", align=True)
             col.prop(m, "use_collisions")
             col.prop(m, "use_oriented_edges")
