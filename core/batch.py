@@ -28,13 +28,11 @@ import dataclasses
 import hashlib
 import json
 import os
-import shutil
 import tempfile
 import tomllib
-import uuid
 
 from .errors import MocapInputError
-from .fileio import atomic_write_text, read_json
+from .fileio import atomic_write_text, commit_folder, read_json  # noqa: F401 (commit_folder: used from here)
 
 #: keys with a meaning of their own; every other key is a ``track`` switch
 TAKE_KEYS = ("name", "calib", "videos", "plates", "frames", "init", "body_model", "out", "gt", "offsets",
@@ -319,24 +317,6 @@ def work_folder(take):
     parent = os.path.dirname(take.out)
     os.makedirs(parent, exist_ok=True)
     return tempfile.mkdtemp(prefix=f".{os.path.basename(take.out)}.batch-", dir=parent)
-
-
-def commit_folder(tmp, out):
-    """Put the finished folder ``tmp`` in place of ``out``: a rename when ``out`` does not
-    exist; else ``out`` is renamed aside first and removed after (a reader sees the old
-    folder, no folder, or the new one: never a mix)."""
-    old = None
-    if os.path.lexists(out):
-        old = os.path.join(os.path.dirname(out), f".{os.path.basename(out)}.old-{uuid.uuid4().hex[:8]}")
-        os.rename(out, old)
-    try:
-        os.rename(tmp, out)
-    except OSError:
-        if old is not None and not os.path.lexists(out):
-            os.rename(old, out)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def stamp_report(folder, take, inputs, extra=None):

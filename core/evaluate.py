@@ -14,6 +14,7 @@
 """
 import numpy as np
 
+from .confidence import LIMB_JOINTS as LIMB_GROUPS
 from .joints import LIMB_JOINTS, TRC_JOINTS
 
 BONES = (("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"), ("r_shoulder", "r_elbow"),
@@ -49,8 +50,8 @@ def bone_angle_errors(est, gt, names=TRC_JOINTS, bones=BONES):
 
 
 #: limbs checked by :func:`folded_limbs`: name -> the joints below the trunk's attachment
-LIMBS = {"l_arm": ("l_elbow", "l_wrist"), "r_arm": ("r_elbow", "r_wrist"),
-         "l_leg": ("l_knee", "l_ankle"), "r_leg": ("r_knee", "r_ankle")}
+#: (the lost test's limbs, ``core.confidence.LIMB_JOINTS``)
+LIMBS = LIMB_GROUPS
 #: a joint this close to the trunk's axis (sacroiliac -> vc7 segment), metres, is inside
 #: the trunk (a torso is 0.2-0.35 m wide and 0.18-0.25 m deep)
 TRUNK_RADIUS_M = 0.15

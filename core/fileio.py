@@ -5,7 +5,9 @@ A reader never sees a half-written file, and a failure leaves any previous file 
 import contextlib
 import json
 import os
+import shutil
 import tempfile
+import uuid
 
 from .errors import MocapInputError
 
@@ -55,3 +57,21 @@ def read_json(path, what="file"):
         raise MocapInputError(f"cannot read {what} {path}: {e.strerror}") from e
     except json.JSONDecodeError as e:
         raise MocapInputError(f"{what} {path} is not valid JSON: {e}") from e
+
+
+def commit_folder(tmp, out):
+    """Put the finished folder ``tmp`` in place of ``out``: a rename when ``out`` does not
+    exist; else ``out`` is renamed aside first and removed after (a reader sees the old
+    folder, no folder, or the new one: never a mix)."""
+    old = None
+    if os.path.lexists(out):
+        old = os.path.join(os.path.dirname(out), f".{os.path.basename(out)}.old-{uuid.uuid4().hex[:8]}")
+        os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except OSError:
+        if old is not None and not os.path.lexists(out):
+            os.rename(old, out)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

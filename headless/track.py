@@ -38,6 +38,7 @@ import numpy as np
 from ..core.calib_io import load_calibration
 from ..core.confidence import CSV_FILE as CONFIDENCE_CSV
 from ..core.errors import FootageError, MocapInputError
+from ..core.fileio import commit_folder
 from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, save_init_joints,
                              track_frames, working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
@@ -235,19 +236,17 @@ def _detect_start(cameras, sources, frames, report):
 
 def publish(tmp, out):
     """Move every entry of the finished folder ``tmp`` into ``out`` (created), each by one
-    rename, replacing what a previous run of the take left there: a folder (``report/``)
-    is first renamed aside, then removed once the new one is in place, so a re-run into the
-    same ``--out`` neither fails at the end (losing the take's work) nor mixes two runs."""
+    rename, replacing what a previous run of the take left there (a folder such as
+    ``report/`` through ``core.fileio.commit_folder``: renamed aside, then removed), so a
+    re-run into the same ``--out`` neither fails at the end (losing the take's work) nor
+    mixes two runs."""
     os.makedirs(out, exist_ok=True)
     for name in os.listdir(tmp):
         src, dst = os.path.join(tmp, name), os.path.join(out, name)
-        old = None
         if os.path.isdir(dst) and not os.path.islink(dst):
-            old = tempfile.mkdtemp(prefix=f".{name}-old-", dir=out)
-            os.replace(dst, os.path.join(old, name))
-        os.replace(src, dst)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+            commit_folder(src, dst)
+        else:
+            os.replace(src, dst)
 
 
 def run(args):
