@@ -96,6 +96,32 @@ class Evaluation:
     unexplained_m: float = None   #: set by core.tracker.Tracker.evaluate (FrameResult.unexplained_m)
 
 
+@dataclass
+class _CamGeometry:
+    """One camera's part of :meth:`ChamferCost._geometry`: the rim samples (``rim``, world
+    points ``P`` (C*2*n, 3), visibility ``vis``, indices ``idx`` of the visible ones, their
+    pixels ``uv`` and ``uv_all`` (NaN where hidden)), which lie on the image (``inside``), the
+    chamfer distance ``d`` and its image gradient ``g``, the cone of each, and the weighted
+    robust residuals of the model -> image term (``r_model``, d r / d distance ``dr_model``) and
+    of the outside-silhouette term (``r_outside``, ``dr_outside``, gradient ``g_outside``; None
+    when off)."""
+    rim: object
+    P: np.ndarray
+    vis: np.ndarray
+    idx: np.ndarray
+    uv: np.ndarray
+    uv_all: np.ndarray
+    inside: np.ndarray
+    d: np.ndarray
+    g: np.ndarray
+    cone: np.ndarray
+    r_model: np.ndarray
+    dr_model: np.ndarray
+    r_outside: np.ndarray = None
+    dr_outside: np.ndarray = None
+    g_outside: np.ndarray = None
+
+
 def visible_rim_samples(R, o, body, cam, n):
     """Rim samples of every cone in ``cam`` and their visibility.
 
@@ -103,18 +129,37 @@ def visible_rim_samples(R, o, body, cam, n):
     vis (C*2*n,) bool: the rim exists, the point is in front of the camera and no other
     cone hides it).
     """
-    rim = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, cam.center, n=n)
-    P = rim.P.reshape(-1, 3)
+    return visible_rim_samples_all(R, o, body, [cam], n)[0]
+
+
+def visible_rim_samples_all(R, o, body, cams, n):
+    """:func:`visible_rim_samples` for several cameras at once (one rim and one occlusion
+    computation for all of them): a list of (Rims, P, vis), one per camera of ``cams``."""
+    if not len(cams):
+        return []
+    centres = np.array([c.center for c in cams], float).reshape(-1, 3)
+    rims = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, centres, n=n)
     C = len(body)
     own = np.repeat(np.arange(C), 2 * n)
-    valid = np.repeat(rim.valid.reshape(-1), n)
-    front = cam.to_camera(P)[:, 2] > 0.05
-    cand = valid & front
-    hidden = np.zeros(len(P), bool)
+    Ps, cands = [], []
+    for v, cam in enumerate(cams):
+        P = rims.P[v].reshape(-1, 3)
+        valid = np.repeat(rims.valid[v].reshape(-1), n)
+        Ps.append(P)
+        cands.append(valid & (cam.to_camera(P)[:, 2] > 0.05))
+    cand = np.concatenate(cands)
+    hidden = np.zeros(len(cand), bool)
     if cand.any():
-        hidden[cand] = rm.segment_occluded(cam.center, P[cand], R, o, body.a, body.b,
-                                           body.k, body.h, own=own[cand])
-    return rim, P, cand & ~hidden
+        Pall = np.concatenate(Ps)
+        centre = np.repeat(centres, [len(P) for P in Ps], axis=0)
+        hidden[cand] = rm.segment_occluded(centre[cand], Pall[cand], R, o, body.a, body.b, body.k, body.h,
+                                           own=np.tile(own, len(cams))[cand])
+    out, start = [], 0
+    for v, P in enumerate(Ps):
+        sl = slice(start, start + len(P))
+        out.append((rm.rims_of(rims, v), P, cand[sl] & ~hidden[sl]))
+        start += len(P)
+    return out
 
 
 #: soft anatomical bounds (degrees) on joint angles, generous: a hinge penalty outside.
@@ -189,6 +234,8 @@ class ChamferCost:
         self.collisions = collisions   #: optional core.collisions.CollisionModel (repulsion term)
         self.prior_w = pm * self.cfg.w_prior
         self.subsets = None
+        self._geo = None               #: (key, geometry) of the last evaluated (pose, x)
+        self._dmax = {}
 
     def set_joint_targets(self, joints, weight):
         """Pull joints (dict H-Anim name -> (3,) metres) toward given positions, ``weight`` per metre."""
@@ -229,64 +276,99 @@ class ChamferCost:
             out.append(sets)
         self.subsets = out
 
-    def __call__(self, pose, x, jac=True, keep_projection=False):
-        cfg, body = self.cfg, self.body
+    def _geometry(self, pose, x):
+        """What the residuals need that the image-point subsets do not change: the
+        kinematics, and per camera the visible rim samples, their pixels and the model ->
+        image / outside-silhouette terms (:class:`_CamGeometry`).  Kept for the last
+        ``(pose, x)``: the LM's Jacobian evaluation at an accepted step's point (after its
+        subsets are re-drawn) reuses the trial's."""
+        x = np.asarray(x, float)
+        body = self.body
+        key = (pose.root_R.tobytes(), pose.root_t.tobytes(), pose.angles.tobytes(), x.tobytes(),
+               body.a.tobytes(), body.b.tobytes(), body.k.tobytes(), body.h.tobytes(), id(self.skel))
+        if self._geo is not None and self._geo[0] == key:
+            return self._geo[1]
+        cfg = self.cfg
         kin = sk.forward_kinematics(self.skel, pose, x)
         R, o = body.world_frames(kin)
-        twists = kin.segment_twists(body.seg) if jac else None
-        C = len(body)
         N = cfg.n_samples
-        rs, Js = [], []
-        ev = Evaluation(r=None)
-        for ci, ob in enumerate(self.obs):
+        cams = []
+        for ob, (rim, P, vis) in zip(self.obs, visible_rim_samples_all(R, o, body, [ob.cam for ob in self.obs], N)):
             cam = ob.cam
-            rim, P, vis = visible_rim_samples(R, o, body, cam, N)
             idx = np.nonzero(vis)[0]
+            uv = cam.project(P[idx])
             uv_all = np.full((len(P), 2), np.nan)
-            if jac:
-                uv, Juv = cam.project_jacobian(P[idx])
-            else:
-                uv, Juv = cam.project(P[idx]), None
             uv_all[idx] = uv
             Hh, Ww = ob.dmap.shape
             inside = (uv[:, 0] >= 0) & (uv[:, 0] <= Ww - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= Hh - 1)
             d, g = bilinear(ob.dmap, uv)
             # outside the image: treat as a maximal distance with no gradient
-            d = np.where(inside, d, float(ob.dmap.max()) if ob.dmap.size else 0.0)
+            d = np.where(inside, d, self._dmap_max(ob))
             g[~inside] = 0.0
-            wm = cfg.w_model / np.sqrt(max(len(idx), 1)) * self.cone_w[idx // (2 * N)]
+            cone = idx // (2 * N)
+            wm = cfg.w_model / np.sqrt(max(len(idx), 1)) * self.cone_w[cone]
             rd, dr = robust(d, cfg.robust_px)
-            rs.append(wm * rd)
-            ev.model_dist.append(d[inside])
-            ev.model_cone.append(idx[inside] // (2 * N))
-            ev.n_visible += int(inside.sum())
-            dP = None
-            if jac:
-                dP_all = rm.rim_point_jacobian(rim, twists, sliding=cfg.sliding).reshape(-1, 3, sk.N_DOF)
-                dP = dP_all[idx]
-                duv = np.einsum("nij,njd->nid", Juv, dP)            # (n, 2, D)
-                Js.append((wm * dr)[:, None] * np.einsum("ni,nid->nd", g, duv))
+            cg = _CamGeometry(rim=rim, P=P, vis=vis, idx=idx, uv=uv, uv_all=uv_all, inside=inside, d=d,
+                              g=g, cone=cone, r_model=wm * rd, dr_model=wm * dr)
             # model samples outside the silhouette are pulled back into it
             if ob.outside_map is not None and cfg.w_outside > 0 and len(idx):
                 do, go = bilinear(ob.outside_map, uv)
                 beyond = inside & (do > cfg.outside_margin_px)
                 do = np.where(beyond, do - cfg.outside_margin_px, 0.0)
                 go[~beyond] = 0.0
-                wo = cfg.w_outside / np.sqrt(max(len(idx), 1)) * self.cone_w[idx // (2 * N)]
+                wo = cfg.w_outside / np.sqrt(max(len(idx), 1)) * self.cone_w[cone]
                 ro, dro = robust(do, cfg.outside_robust_px)
-                rs.append(wo * ro)
+                cg.r_outside, cg.dr_outside, cg.g_outside = wo * ro, wo * dro, go
+            cams.append(cg)
+        geo = (kin, R, o, cams)
+        self._geo = (key, geo)
+        return geo
+
+    def _dmap_max(self, ob):
+        """The largest value of a camera's chamfer map (the distance given to samples off
+        the image), computed once per map."""
+        m = self._dmax.get(id(ob))
+        if m is None or m[0] is not ob.dmap:
+            m = (ob.dmap, float(ob.dmap.max()) if ob.dmap.size else 0.0)
+            self._dmax[id(ob)] = m
+        return m[1]
+
+    def __call__(self, pose, x, jac=True, keep_projection=False):
+        """The residuals ``ev.r`` (m,) at ``pose`` displaced by ``x`` (44,), and with ``jac``
+        their Jacobian ``ev.J`` (m, 44); an :class:`Evaluation`."""
+        cfg, body = self.cfg, self.body
+        kin, R, o, cams = self._geometry(pose, x)
+        twists = kin.segment_twists(body.seg) if jac else None
+        C = len(body)
+        N = cfg.n_samples
+        rs, Js = [], []
+        ev = Evaluation(r=None)
+        for ci, (ob, cg) in enumerate(zip(self.obs, cams)):
+            idx, inside = cg.idx, cg.inside
+            rs.append(cg.r_model)
+            ev.model_dist.append(cg.d[inside])
+            ev.model_cone.append(cg.cone[inside])
+            ev.n_visible += int(inside.sum())
+            duv = None
+            if jac:
+                _, Juv = ob.cam.project_jacobian(cg.P[idx])
+                dP = rm.rim_point_jacobian(cg.rim, twists, sliding=cfg.sliding).reshape(-1, 3, sk.N_DOF)[idx]
+                duv = np.einsum("nij,njd->nid", Juv, dP)            # (n, 2, D)
+                Js.append(cg.dr_model[:, None] * np.einsum("ni,nid->nd", cg.g, duv))
+            if cg.r_outside is not None:
+                rs.append(cg.r_outside)
                 if jac:
-                    Js.append((wo * dro)[:, None] * np.einsum("ni,nid->nd", go, duv))
+                    Js.append(cg.dr_outside[:, None] * np.einsum("ni,nid->nd", cg.g_outside, duv))
             # image -> model
             if self.subsets is not None and len(idx) > 1:
                 for Y, w, cap, rob in self.subsets[ci]:
-                    r2, J2 = self._image_to_model(Y, w, cap, rob, uv_all.reshape(C, 2, N, 2),
-                                                  vis.reshape(C, 2, N), idx, duv if jac else None)
+                    r2, J2 = self._image_to_model(Y, w, cap, rob, cg.uv_all.reshape(C, 2, N, 2),
+                                                  cg.vis.reshape(C, 2, N), idx, duv)
                     rs.append(r2)
                     if jac:
                         Js.append(J2)
             if keep_projection:
-                ev.projected.append((uv_all.reshape(C, 2, N, 2), vis.reshape(C, 2, N)))
+                ev.projected.append((cg.uv_all.reshape(C, 2, N, 2), cg.vis.reshape(C, 2, N)))
         # prior
         rp = self.prior_w * (x - self.prior)
         rs.append(rp)
@@ -344,17 +426,18 @@ class ChamferCost:
             return np.zeros(0), np.zeros((0, sk.N_DOF))
         si, si1 = k0s[kk], k1s[kk]
         q0 = uv[ci, ri, si]
-        q1 = uv[ci, ri, si1]
-        e = q1 - q0                                                  # (S, 2)
-        ee = np.maximum((e * e).sum(1), 1e-12)
-        w = Y[:, None, :] - q0[None]                                 # (M, S, 2)
-        we = w[..., 0] * e[None, :, 0] + w[..., 1] * e[None, :, 1]
-        s = np.clip(we / ee[None], 0.0, 1.0)                         # (M, S)
-        ww = w[..., 0] ** 2 + w[..., 1] ** 2
-        dist2 = ww - 2 * s * we + s * s * ee[None]
+        e = uv[ci, ri, si1] - q0                                     # (S, 2)
+        ex, ey = e[:, 0], e[:, 1]
+        ee = np.maximum(ex * ex + ey * ey, 1e-12)
+        wx = Y[:, 0:1] - q0[:, 0]                                    # (M, S): Y - q0
+        wy = Y[:, 1:2] - q0[:, 1]
+        we = wx * ex + wy * ey
+        s = np.clip(we / ee, 0.0, 1.0)                               # (M, S)
+        dist2 = wx * wx + wy * wy - 2 * s * we + s * s * ee
         best = np.argmin(dist2, axis=1)
         m_idx = np.arange(len(Y))
-        diff = w[m_idx, best] - s[m_idx, best][:, None] * e[best]
+        sb = s[m_idx, best]
+        diff = np.stack([wx[m_idx, best], wy[m_idx, best]], axis=1) - sb[:, None] * e[best]
         dist = np.sqrt(np.maximum(dist2[m_idx, best], 0.0))
         keep = dist < cap
         wi = weight / np.sqrt(max(len(Y), 1))
@@ -366,13 +449,13 @@ class ChamferCost:
         base = (ci * 2 + ri) * N
         pos = np.full(uv.shape[0] * 2 * N, -1)
         pos[idx] = np.arange(len(idx))
-        b = best
-        k0 = pos[base[b] + si[b]]
-        k1 = pos[base[b] + si1[b]]
-        sb = s[m_idx, b]
-        nvec = -diff / np.maximum(dist, 1e-9)[:, None]               # d dist / d q (closest point)
-        dq = (1 - sb)[:, None, None] * duv[k0] + sb[:, None, None] * duv[k1]   # (M, 2, D)
-        J = (wi * dr)[:, None] * np.einsum("mi,mid->md", nvec, dq)
+        k0 = pos[base[best] + si[best]]
+        k1 = pos[base[best] + si1[best]]
+        # d dist / d q = -diff / dist at the closest point q = (1 - s) q0 + s q1
+        g = (wi * dr / np.maximum(dist, 1e-9))[:, None] * -diff      # (M, 2)
+        g0, g1 = (1 - sb)[:, None] * g, sb[:, None] * g
+        J = (g0[:, 0:1] * duv[k0, 0] + g0[:, 1:2] * duv[k0, 1]
+             + g1[:, 0:1] * duv[k1, 0] + g1[:, 1:2] * duv[k1, 1])
         J[~keep | (dist < 1e-9)] = 0.0
         return r, J
 

@@ -676,33 +676,42 @@ def _nms_hysteresis(s, theta_g, lo, hi, mask=None):
     return e
 
 
-def color_edges(img, sigma=1.0, low=4.0, high=10.0, mask=None, rho=0.5, relative=False):
-    """Colour Canny edges from the multi-channel structure tensor (module docstring).
-
-    img: uint8 (H, W, 3) BGR (a (H, W) grey image also works); sigma: smoothing,
-    px; low, high: hysteresis thresholds on sqrt(lambda_max) in grey levels / px,
-    or fractions of the 99.5th percentile of the NMS maxima if ``relative``; mask: optional bool
-    (H, W), edges only inside.  Returns (edges bool (H, W), orientation float32
-    (H, W) in [0, pi): angle of the edge tangent from +u towards +v).
-    """
+def edge_strength(img, sigma=1.0, rho=0.5):
+    """The colour structure tensor's edge strength sqrt(lambda_max) and gradient-axis angle,
+    and the edge tangent's orientation in [0, pi): what :func:`color_edges` computes before
+    its thresholds and mask.  Returns (s, theta_g, orientation), float32 (H, W) each."""
     img = np.asarray(img)
     Jxx, Jxy, Jyy = _structure_tensor(img, sigma, rho)
     s, theta_g = _tensor_strength_angle(Jxx, Jxy, Jyy)
     orientation = theta_g + np.float32(np.pi / 2)          # in (0, pi]
     orientation[orientation >= np.pi] -= np.float32(np.pi)
     np.clip(orientation, 0.0, np.nextafter(np.float32(np.pi), np.float32(0)), out=orientation)
+    return s, theta_g, orientation.astype(np.float32)
+
+
+def color_edges(img, sigma=1.0, low=4.0, high=10.0, mask=None, rho=0.5, relative=False, strength=None):
+    """Colour Canny edges from the multi-channel structure tensor (module docstring).
+
+    img: uint8 (H, W, 3) BGR (a (H, W) grey image also works); sigma: smoothing,
+    px; low, high: hysteresis thresholds on sqrt(lambda_max) in grey levels / px,
+    or fractions of the 99.5th percentile of the NMS maxima if ``relative``; mask: optional bool
+    (H, W), edges only inside; strength: :func:`edge_strength` of the same image, sigma and
+    rho, if already computed.  Returns (edges bool (H, W), orientation float32
+    (H, W) in [0, pi): angle of the edge tangent from +u towards +v).
+    """
+    s, theta_g, orientation = strength if strength is not None else edge_strength(img, sigma, rho)
     mask = None if mask is None else np.asarray(mask, bool)
     if relative:
         maxima = _nms_hysteresis(s, theta_g, 1e-3, 1e-3, mask)
         vals = s[maxima]
         if vals.size == 0:
-            return np.zeros(s.shape, bool), orientation.astype(np.float32)
+            return np.zeros(s.shape, bool), orientation
         ref = float(np.percentile(vals, 99.5))
         lo_t, hi_t = low * ref, high * ref
     else:
         lo_t, hi_t = float(low), float(high)
     edges = _nms_hysteresis(s, theta_g, lo_t, hi_t, mask)
-    return edges, orientation.astype(np.float32)
+    return edges, orientation
 
 
 # --------------------------------------------------------------------------- chamfer
@@ -815,8 +824,47 @@ class FrameFeatures:
     probability: np.ndarray = None
 
 
+@dataclass
+class ImageCues:
+    """What one camera image gives before its silhouette is known (:func:`image_cues`): the
+    foreground probability ``prob`` (float32 (H, W) or None), with a plate also ``direct``
+    (``BackgroundModel.foreground_probability(direct=True)``'s second map), and the edge
+    strength (:func:`edge_strength`'s triple).  Computing them does not need the body
+    model's projection, so the tracker computes the next frame's while it fits this one."""
+    prob: np.ndarray = None
+    direct: np.ndarray = None
+    strength: tuple = None
+
+
+def image_cues(img, bg, prior=True, person_prob=None, sigma=1.0, rho=0.5):
+    """:class:`ImageCues` of one camera image, as :func:`compute_features` uses them: the
+    foreground probability is the person segmenter's ``person_prob`` where no empty plate
+    was given, else the background model's (with its direct-only map when ``prior``, the
+    silhouette to be found around the model's projection, and a plate).  ``bg`` may be None
+    with ``prior`` or ``person_prob``."""
+    img = _as_bgr(img)
+    plate = bg is not None and not bg.learnt_from_take
+    prob = direct = None
+    if person_prob is not None and not plate:
+        prob = np.asarray(person_prob, np.float32)
+        if prob.shape != img.shape[:2]:
+            raise MocapInputError(f"compute_features: person probability {prob.shape} does not match "
+                                  f"the image {img.shape[:2]}")
+    elif prior:
+        if plate:
+            prob, direct = bg.foreground_probability(img, direct=True)
+        elif bg is not None:
+            prob = bg.foreground_probability(img)
+    else:
+        if bg is None:
+            raise MocapInputError("compute_features: needs a background model or a silhouette")
+        prob = bg.foreground_probability(img)
+    return ImageCues(prob, direct, edge_strength(img, sigma, rho))
+
+
 def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
-                     max_dist=50.0, refine=True, sil=None, down=(0.0, 1.0), prior=None, person_prob=None):
+                     max_dist=50.0, refine=True, sil=None, down=(0.0, 1.0), prior=None, person_prob=None,
+                     cues=None):
     """Silhouette, colour edges masked by the silhouette dilated by
     ``edge_mask_dilate`` px (0: no mask), and the chamfer map of one camera image.
 
@@ -828,40 +876,34 @@ def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
     P(person) (float (H, W), ``core.detector``): where no empty plate was given (``bg`` None
     or learnt from the take, which holds an actor who stays on his spot), it is the
     foreground probability instead of the background model's, and its clear answers are
-    sure labels as a plate's are; with a plate it is not used.  Returns FrameFeatures.
+    sure labels as a plate's are; with a plate it is not used.  ``cues``: the image's
+    :func:`image_cues` (same ``bg``, ``prior is not None``, ``person_prob`` and ``sigma``) if
+    already computed.  Returns FrameFeatures.
     """
     img = _as_bgr(img)
     prob = None
     plate = bg is not None and not bg.learnt_from_take
-    if sil is None and person_prob is not None and not plate:
-        prob = np.asarray(person_prob, np.float32)
-        if prob.shape != img.shape[:2]:
-            raise MocapInputError(f"compute_features: person probability {prob.shape} does not match "
-                                  f"the image {img.shape[:2]}")
-        if prior is not None:
-            sil = prior_silhouette(img, prior, prob=prob, down=down, sure=True)
+    if sil is None:
+        if cues is None:
+            cues = image_cues(img, bg, prior=prior is not None, person_prob=person_prob, sigma=sigma)
+        prob = cues.prob
+        if person_prob is not None and not plate:
+            if prior is not None:
+                sil = prior_silhouette(img, prior, prob=prob, down=down, sure=True)
+            else:
+                sil = silhouette(img, None, refine=refine, prob=prob, down=down)
+        elif prior is not None:
+            sil = prior_silhouette(img, prior, prob=prob, down=down, sure=plate, prob_direct=cues.direct)
         else:
             sil = silhouette(img, None, refine=refine, prob=prob, down=down)
-    if sil is None and prior is not None:
-        sure = plate
-        direct = None
-        if sure:
-            prob, direct = bg.foreground_probability(img, direct=True)
-        else:
-            prob = bg.foreground_probability(img) if bg is not None else None
-        sil = prior_silhouette(img, prior, prob=prob, down=down, sure=sure, prob_direct=direct)
-    if sil is None:
-        if bg is None:
-            raise MocapInputError("compute_features: needs a background model or a silhouette")
-        prob = bg.foreground_probability(img)
-        sil = silhouette(img, None, refine=refine, prob=prob, down=down)
     sil = np.asarray(sil, bool)
     mask = None
     if edge_mask_dilate and edge_mask_dilate > 0:
         r = int(edge_mask_dilate)
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         mask = cv2.dilate(sil.astype(np.uint8), k) > 0
-    edges, ori = color_edges(img, sigma=sigma, low=low, high=high, mask=mask)
+    edges, ori = color_edges(img, sigma=sigma, low=low, high=high, mask=mask,
+                             strength=None if cues is None else cues.strength)
     rows, cols = np.nonzero(edges)
     pts = np.stack([cols, rows], axis=1).astype(np.float64)
     dmap = chamfer_map(edges, sil, max_dist=max_dist)

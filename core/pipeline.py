@@ -20,7 +20,7 @@ from .bvh import hanim_from_world, write_bvh
 from .confidence import CSV_FILE as CONFIDENCE_CSV, write_confidence_csv
 from .cost import CameraObs
 from .errors import MocapInputError
-from .features import BackgroundModel, compute_features
+from .features import BackgroundModel, compute_features, image_cues
 from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
 from .rims import body_mask
@@ -244,23 +244,42 @@ def outside_distance(sil, max_dist=100.0):
     return np.minimum(d, max_dist).astype(np.float32)
 
 
-def observe(images, cameras, bgs, pool=None, priors=None, detectors=None):
+def observe(images, cameras, bgs, pool=None, priors=None, detectors=None, cues=None):
     """Features of one frame for every camera -> list of CameraObs.  ``priors``: None, or
     per camera the body model's expected projection (bool (H, W), :func:`model_priors`):
     the silhouettes are then found around it (``features.prior_silhouette``).
     ``detectors``: None, or per camera a ``core.detector.PersonDetector`` whose person
     mask is the foreground probability where no plate was given
-    (``features.compute_features(person_prob=...)``)."""
+    (``features.compute_features(person_prob=...)``).  ``cues``: None, or the frame's
+    :func:`frame_cues` (same ``priors is not None`` and detectors), computed beforehand."""
     def one(ci):
-        pp = None if detectors is None else detectors[ci].detect(images[ci]).mask
+        c = cues[ci] if cues is not None else camera_cues(images[ci], bgs[ci], priors is not None,
+                                                          None if detectors is None else detectors[ci])
+        # with detectors, the cues' probability is the segmenter's mask where there is no plate
         f = compute_features(images[ci], bgs[ci], down=cameras[ci].image_down(),
-                             prior=None if priors is None else priors[ci], person_prob=pp)
+                             prior=None if priors is None else priors[ci], cues=c,
+                             person_prob=None if detectors is None else c.prob)
         pts, starts = silhouette_contours(f.silhouette)
         return CameraObs(cameras[ci], f.dmap, f.edge_points, f.silhouette, pts, outside_distance(f.silhouette),
                          contour_starts=starts)
     if pool is None:
         return [one(i) for i in range(len(cameras))]
     return list(pool.map(one, range(len(cameras))))
+
+
+def camera_cues(img, bg, prior=True, detector=None):
+    """One camera image's ``features.ImageCues`` (its person segmenter's mask first, when
+    ``detector``: a ``core.detector.PersonDetector``, which follows the actor from frame to
+    frame, so call it in frame order)."""
+    pp = None if detector is None else detector.detect(img).mask
+    return image_cues(img, bg, prior=prior, person_prob=pp)
+
+
+def frame_cues(images, bgs, prior=True, detectors=None):
+    """:func:`camera_cues` of every camera of a frame: what :func:`observe` needs before the
+    body model's projection is known (track_loop computes the next frame's during a fit)."""
+    return [camera_cues(img, bg, prior, None if detectors is None else detectors[ci])
+            for ci, (img, bg) in enumerate(zip(images, bgs))]
 
 
 def model_priors(skel, body, pose, cameras):
@@ -625,15 +644,31 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
     if state.segmenter:
         from .detector import PersonDetector
         detectors = [PersonDetector(video=True) for _ in cameras]
-    with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool, _closing(detectors):
+    frames = list(frames)
+
+    def read(fi):
+        """A frame's images and cues (:func:`frame_cues`)."""
+        images = read_images(fi)
+        return images, frame_cues(images, bgs, prior=model_prior, detectors=detectors)
+
+    # the next frame's images and cues are read on another thread while this one is fitted
+    with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool, \
+            ThreadPoolExecutor(max_workers=1) as ahead, _closing(detectors):
+        nxt = None
         for n, fi in enumerate(frames):
             if cancel is not None and cancel.is_set():
                 return
             t0 = time.perf_counter()
-            images = read_images(fi)
+            if nxt is None:
+                images, cues = read_images(fi), None
+            else:
+                images, cues = nxt.result()
+            nxt = None
             priors = (model_priors(skel, tracker.body, pose0 if n == 0 else tracker.predict(), cameras)
                       if model_prior else None)
-            obs = observe(images, cameras, bgs, pool, priors=priors, detectors=detectors)
+            obs = observe(images, cameras, bgs, pool, priors=priors, detectors=detectors, cues=cues)
+            if n + 1 < len(frames):
+                nxt = ahead.submit(read, frames[n + 1])
             if n == 0:
                 res = tracker.initialise(obs, pose0, joints=init_joints, images=images)
                 state.body = tracker.body          # sized to the silhouettes (if configured)

@@ -56,41 +56,48 @@ def sample_heights(h, n, margin=0.06):
 def compute_rims(R, o, a, b, k, h, C, n=8, min_gtheta=1e-9):
     """Rims of cones (R (C,3,3), o (C,3), a, b, k, h (C,)) seen from camera centre C (3,).
 
-    Returns :class:`Rims`.
+    Returns :class:`Rims`.  ``C`` may also be (V, 3), V camera centres at once: every array
+    of the result then has a leading axis V (``P`` (V, C, 2, N, 3), ...; :func:`rims_of`
+    takes one camera's out).
     """
-    c = np.einsum("cji,cj->ci", R, C[None, :] - o)              # R^T (C - o)
-    F = -b * c[:, 0]
-    G = -a * c[:, 1]
-    H = a * b * (1 + k * c[:, 2])
+    C = np.asarray(C, float)
+    c = np.einsum("cji,...cj->...ci", R, C[..., None, :] - o)   # R^T (C - o), (..., C, 3)
+    F = -b * c[..., 0]
+    G = -a * c[..., 1]
+    H = a * b * (1 + k * c[..., 2])
     r = np.hypot(F, G)
     ratio = np.where(r > 0, -H / np.maximum(r, 1e-300), 2.0)
     valid1 = np.abs(ratio) < 1.0
     phi = np.arctan2(G, F)
     dl = np.arccos(np.clip(ratio, -1.0, 1.0))
-    theta = np.stack([phi + dl, phi - dl], axis=1)               # (C, 2)
+    theta = np.stack([phi + dl, phi - dl], axis=-1)              # (..., C, 2)
     ct, st = np.cos(theta), np.sin(theta)
-    g_t = -F[:, None] * st + G[:, None] * ct                     # (C, 2)
-    valid = valid1[:, None] & (np.abs(g_t) > min_gtheta * (a * b)[:, None])
+    g_t = -F[..., None] * st + G[..., None] * ct                 # (..., C, 2)
+    valid = valid1[..., None] & (np.abs(g_t) > min_gtheta * (a * b)[:, None])
     z = sample_heights(h, n)                                     # (C, N)
     w = 1 + k[:, None] * z                                       # (C, N)
-    Xl = np.stack([
-        a[:, None, None] * w[:, None, :] * ct[:, :, None],
-        b[:, None, None] * w[:, None, :] * st[:, :, None],
-        np.broadcast_to(z[:, None, :], (len(a), 2, n))], axis=-1)          # (C, 2, N, 3)
-    P = o[:, None, None, :] + np.einsum("cij,cknj->ckni", R, Xl)
-    Xt = np.stack([
-        -a[:, None, None] * w[:, None, :] * st[:, :, None],
-        b[:, None, None] * w[:, None, :] * ct[:, :, None],
-        np.zeros((len(a), 2, n))], axis=-1)
-    Xt_w = np.einsum("cij,cknj->ckni", R, Xt)
+    aw = (a[:, None] * w)[:, None, :]                            # (C, 1, N)
+    bw = (b[:, None] * w)[:, None, :]
+    ct3, st3 = ct[..., None], st[..., None]                      # (..., C, 2, 1)
+    shape = ct.shape + (n,)
+    Xl = np.stack([aw * ct3, bw * st3, np.broadcast_to(z[:, None, :], shape)], axis=-1)   # (..., C, 2, N, 3)
+    P = o[:, None, None, :] + np.einsum("cij,...cknj->...ckni", R, Xl)
+    Xt = np.stack([-aw * st3, bw * ct3, np.zeros(shape)], axis=-1)
+    Xt_w = np.einsum("cij,...cknj->...ckni", R, Xt)
     # d g / d c in the cone frame, then in world
     dgdc = np.stack([-b[:, None] * ct, -a[:, None] * st,
-                     np.broadcast_to((a * b * k)[:, None], ct.shape)], axis=-1)   # (C, 2, 3)
-    m = np.einsum("cij,ckj->cki", R, dgdc)
+                     np.broadcast_to((a * b * k)[:, None], ct.shape)], axis=-1)   # (..., C, 2, 3)
+    m = np.einsum("cij,...ckj->...cki", R, dgdc)
     gt_safe = np.where(valid, g_t, 1.0)
-    dtheta = np.concatenate([np.cross(C[None, None, :], m), m], axis=-1) / gt_safe[..., None]
+    Cb = np.broadcast_to(C[..., None, None, :], m.shape)
+    dtheta = np.concatenate([np.cross(Cb, m), m], axis=-1) / gt_safe[..., None]
     dtheta = np.where(valid[..., None], dtheta, 0.0)
-    return Rims(P, valid, theta, z, dtheta, Xt_w)
+    return Rims(P, valid, theta, np.broadcast_to(z, theta.shape[:-1] + (n,)), dtheta, Xt_w)
+
+
+def rims_of(rims, v):
+    """Camera ``v``'s :class:`Rims` (views) out of :func:`compute_rims` with V centres."""
+    return Rims(rims.P[v], rims.valid[v], rims.theta[v], rims.z[v], rims.dtheta[v], rims.Xtheta_w[v])
 
 
 def rim_point_jacobian(rims, twists, sliding=True):
@@ -113,8 +120,9 @@ def rim_point_jacobian(rims, twists, sliding=True):
 def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
     """Is the open segment from camera centre C to each point P hidden by a cone?
 
-    C (3,), P (M, 3) world points, cones (R (K,3,3), o (K,3), a, b, k, h (K,)), own (M,)
-    index of the cone each point belongs to (that cone is skipped; -1 = none).
+    C (3,) or, one per point, (M, 3); P (M, 3) world points, cones (R (K,3,3), o (K,3), a,
+    b, k, h (K,)), own (M,) index of the cone each point belongs to (that cone is skipped;
+    -1 = none).
     Exact: ray / quadric intersection with the lateral surface restricted to
     0 <= z <= h, plus the two elliptical caps.  Returns (M,) bool.
     """
@@ -124,9 +132,11 @@ def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
     taper = np.maximum(1.0, np.abs(1 + k * h))
     ctr = o + R[:, :, 2] * (h / 2)[:, None]                                # (K, 3)
     rad = np.sqrt((h / 2) ** 2 + (np.maximum(a, b) * taper) ** 2)
-    d = P - C[None]                                                        # (M, 3)
+    C = np.asarray(C, float)
+    Cm = np.broadcast_to(C, P.shape)                                       # (M, 3)
+    d = P - Cm
     dd = np.maximum((d * d).sum(1), 1e-300)
-    w = ctr[None] - C[None, None]                                          # (1, K, 3)
+    w = ctr[None] - (C[None] if C.ndim == 1 else C)[:, None]               # (1 or M, K, 3)
     s_ = np.clip((w * d[:, None]).sum(-1) / dd[:, None], 0.0, 1.0)         # (M, K)
     near = ((w - s_[..., None] * d[:, None]) ** 2).sum(-1) <= rad[None] ** 2
     if own is not None:
@@ -137,7 +147,7 @@ def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
     if len(mi) == 0:
         return hit.any(axis=1)
     Rk, ok_, ak, bk, kk, hk = R[ki], o[ki], a[ki], b[ki], k[ki], h[ki]
-    q0 = np.einsum("nji,nj->ni", Rk, C[None, :] - ok_)                     # (n, 3)
+    q0 = np.einsum("nji,nj->ni", Rk, Cm[mi] - ok_)                         # (n, 3)
     q1 = np.einsum("nji,nj->ni", Rk, P[mi] - ok_)
     dv = q1 - q0
     a2, b2 = ak * ak, bk * bk

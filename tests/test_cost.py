@@ -146,3 +146,41 @@ def test_outside_term_ignores_the_boundary_margin():
         return ChamferCost(skel, body, obs, cfg)(pose, np.zeros(44)).r
     assert np.abs(outside_rows(2.0)).max() == 0.0
     assert np.abs(outside_rows(10.0)).max() > 0.0
+
+
+def test_geometry_kept_between_a_trial_and_the_next_iteration_changes_nothing():
+    """The LM evaluates a trial without Jacobian, then (subsets re-drawn) the same point with
+    it: the second call reuses the first's rims and visibility, and must give what a fresh
+    cost gives; another point or another body is recomputed."""
+    rng = np.random.default_rng(11)
+    skel = sk.Skeleton.generic()
+    body = bd.make_body(skel, 17)
+    cams = ring_cameras()
+    pose = sk.Pose.rest(root_t=(0, 0, 0.93), yaw=-0.2)
+    pose.angles[:] = rng.normal(size=sk.N_ANGLES) * 0.15
+    obs = []
+    for c in cams:
+        pts = np.stack([rng.uniform(40, 280, 300), rng.uniform(20, 220, 300)], 1)
+        obs.append(CameraObs(c, smooth_map(rng, c.size), pts, None, pts[::2] + 3.0, smooth_map(rng, c.size)))
+    cfg = CostConfig(w_image=1.0)
+    x = rng.normal(size=44) * 0.01
+    kept = ChamferCost(skel, body, obs, cfg)
+    kept.draw_subsets(np.random.default_rng(1))
+    kept(pose, x, jac=False)
+    kept.draw_subsets(np.random.default_rng(2))
+    ev = kept(pose, x)
+    fresh = ChamferCost(skel, body, obs, cfg)
+    fresh.draw_subsets(np.random.default_rng(2))
+    ev0 = fresh(pose, x)
+    np.testing.assert_allclose(ev.r, ev0.r, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ev.J, ev0.J, rtol=0, atol=1e-9)
+    assert ev.n_visible == ev0.n_visible > 0
+    # a moved point, a changed body: recomputed
+    x2 = x.copy()
+    x2[sk.N_ROOT + 5] += 0.2
+    r2 = kept(pose, x2, jac=False).r
+    np.testing.assert_allclose(r2, fresh(pose, x2, jac=False).r, rtol=0, atol=1e-12)
+    body.a[5] *= 1.3
+    r3 = kept(pose, x2, jac=False).r
+    np.testing.assert_allclose(r3, fresh(pose, x2, jac=False).r, rtol=0, atol=1e-12)
+    assert r3.shape != r2.shape or np.abs(r3 - r2).max() > 1e-6

@@ -89,6 +89,32 @@ def test_rims_are_tangent(seed):
     assert np.abs(dots / scale).max() < 1e-10
 
 
+def test_rims_of_several_cameras_at_once_equal_one_camera_at_a_time():
+    skel, body, pose, C = _cone_setup(2)
+    rng = np.random.default_rng(3)
+    centres = np.stack([C, -C + rng.normal(size=3), np.array([0.3, 4.0, 2.5]), np.array([0.0, 0.0, 1.0])])
+    kin = sk.forward_kinematics(skel, pose)
+    R, o = body.world_frames(kin)
+    both = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, centres, n=5)
+    assert both.P.shape == (4, len(body), 2, 5, 3)
+    assert not both.valid[3].all()          # a centre inside the trunk's cones sees no rim of them
+    for v, c in enumerate(centres):
+        one = rm.compute_rims(R, o, body.a, body.b, body.k, body.h, c, n=5)
+        got = rm.rims_of(both, v)
+        np.testing.assert_array_equal(got.valid, one.valid)
+        for f in ("P", "theta", "z", "dtheta", "Xtheta_w"):
+            np.testing.assert_allclose(getattr(got, f), getattr(one, f), rtol=0, atol=1e-12, err_msg=f)
+    # occlusion with one centre per point: the same answers as one call per centre
+    P = both.P[:3].reshape(3, -1, 3)
+    own = np.repeat(np.arange(len(body)), 2 * 5)
+    sep = [rm.segment_occluded(c, P[v], R, o, body.a, body.b, body.k, body.h, own=own)
+           for v, c in enumerate(centres[:3])]
+    joint = rm.segment_occluded(np.repeat(centres[:3], P.shape[1], axis=0), P.reshape(-1, 3), R, o,
+                                body.a, body.b, body.k, body.h, own=np.tile(own, 3))
+    np.testing.assert_array_equal(joint, np.concatenate(sep))
+    assert 0 < joint.sum() < len(joint)
+
+
 @pytest.mark.parametrize("sliding", [True, False])
 def test_rim_point_jacobian_vs_finite_differences(sliding):
     skel, body, pose, C = _cone_setup(4)
