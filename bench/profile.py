@@ -10,7 +10,11 @@ the calls, the total seconds and the milliseconds per tracked frame.
 Stages nest (``features, all cameras`` holds ``grabCut`` ...; ``a frame's fit`` holds the LM
 and the hypotheses), so the column does not add up.  The per-camera feature stages run on
 two threads: their seconds are summed over the threads and may exceed the wall time they
-took.  The first frame carries the start (sizing, the detector's start, the rig check).
+took.  The next frame's images and cues (decoding, the segmenter, the background
+probability, the edge strength: ``core.pipeline.frame_cues``) are computed on a third
+thread while a frame is fitted, so on the second core; only the first frame computes them
+inside ``observe``.  The first frame carries the start (sizing, the detector's start, the
+rig check).
 """
 import argparse
 import functools
@@ -32,6 +36,7 @@ PKG = "markerless_mocap"
 STAGES = (
     ("decode a frame (one camera)", "core.video", "FrameSource.read"),
     ("resize to the working resolution", "core.video", "ScaledSource.read"),
+    ("next frame's cues, read ahead during the fit", "core.pipeline", "frame_cues"),
     ("features, all cameras (observe)", "core.pipeline", "observe"),
     ("  model priors (projection masks)", "core.pipeline", "model_priors"),
     ("  person segmenter (one camera)", "core.detector", "PersonDetector.detect"),
@@ -47,7 +52,7 @@ STAGES = (
     ("a frame's fit (track)", "core.tracker", "Tracker.track"),
     ("  Levenberg-Marquardt", "core.cost", "levenberg_marquardt"),
     ("    cost: residuals + Jacobians", "core.cost", "ChamferCost.__call__"),
-    ("      visible rim samples (rims + visibility)", "core.cost", "visible_rim_samples"),
+    ("      visible rim samples (rims + visibility)", "core.cost", "visible_rim_samples_all"),
     ("  evaluate a pose (lost test)", "core.tracker", "Tracker.evaluate"),
     ("  mirror / folded-arm hypotheses", "core.tracker", "Tracker.try_flips"),
     ("  recovery of a lost frame", "core.tracker", "Tracker.recover"),

@@ -278,8 +278,9 @@ class ChamferCost:
 
     def _geometry(self, pose, x):
         """What the residuals need that the image-point subsets do not change: the
-        kinematics, and per camera the visible rim samples, their pixels and the model ->
-        image / outside-silhouette terms (:class:`_CamGeometry`).  Kept for the last
+        kinematics, the cones' world frames, per camera the visible rim samples, their pixels
+        and the model -> image / outside-silhouette terms (:class:`_CamGeometry`), and the
+        collision residuals with their Jacobian (None without collisions).  Kept for the last
         ``(pose, x)``: the LM's Jacobian evaluation at an accepted step's point (after its
         subsets are re-drawn) reuses the trial's."""
         x = np.asarray(x, float)
@@ -320,7 +321,8 @@ class ChamferCost:
                 ro, dro = robust(do, cfg.outside_robust_px)
                 cg.r_outside, cg.dr_outside, cg.g_outside = wo * ro, wo * dro, go
             cams.append(cg)
-        geo = (kin, R, o, cams)
+        coll = self.collisions.residuals(kin, body) if self.collisions is not None else None
+        geo = (kin, R, o, cams, coll)
         self._geo = (key, geo)
         return geo
 
@@ -337,7 +339,7 @@ class ChamferCost:
         """The residuals ``ev.r`` (m,) at ``pose`` displaced by ``x`` (44,), and with ``jac``
         their Jacobian ``ev.J`` (m, 44); an :class:`Evaluation`."""
         cfg, body = self.cfg, self.body
-        kin, R, o, cams = self._geometry(pose, x)
+        kin, R, o, cams, coll = self._geometry(pose, x)
         twists = kin.segment_twists(body.seg) if jac else None
         C = len(body)
         N = cfg.n_samples
@@ -374,8 +376,8 @@ class ChamferCost:
         rs.append(rp)
         if jac:
             Js.append(np.diag(self.prior_w))
-        if self.collisions is not None:
-            rc, Jc = self.collisions.residuals(kin, body)
+        if coll is not None:
+            rc, Jc = coll
             rs.append(rc)
             if jac:
                 Js.append(Jc)
