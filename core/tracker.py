@@ -149,11 +149,6 @@ class TrackerConfig:
     limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     flip_min_deg: float = 2.0
     flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
-    #: a hypothesis' refit is looked at after this many of its ``flip_iter`` iterations
-    #: (0: never) and given up when its score (coverage + near fraction) is then more than
-    #: ``flip_abandon`` below the current best's
-    flip_check_iter: int = 0
-    flip_abandon: float = 0.1
     #: folded-arm hypotheses: a DOF of ``relax_dofs`` whose mirror lies outside its soft
     #: bounds (an elbow bends one way only) is tried nearly straight instead, at a quarter
     #: of its angle, when it is bent by more than ``relax_min_deg`` (degrees; 0: never): a
@@ -435,19 +430,8 @@ class Tracker:
                 continue
             start = best.pose.copy()
             start.angles[k] = b
-            check = self.cfg.flip_check_iter
-            if 0 < check < self.cfg.flip_iter:
-                pose, info = self.fit(obs, start, iters=check, prior_pose=pred, points=self.coupling)
-                _, frac, cov, _ = self.evaluate(obs, pose)
-                if cov + frac < s0 - self.cfg.flip_abandon:
-                    best.iterations += info["iterations"]
-                    continue
-                pose, more = self.fit(obs, pose, iters=self.cfg.flip_iter - check, prior_pose=pred,
-                                      points=self.coupling)
-                info = {"iterations": info["iterations"] + more["iterations"]}
-            else:
-                pose, info = self.fit(obs, start, iters=self.cfg.flip_iter, prior_pose=pred,
-                                      points=self.coupling)
+            pose, info = self.fit(obs, start, iters=self.cfg.flip_iter, prior_pose=pred,
+                                  points=self.coupling)
             alt = self._result(obs, pose, best.iterations + info["iterations"])
             sa = alt.coverage + alt.near_fraction
             if sa > s0:
