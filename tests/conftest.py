@@ -3,12 +3,31 @@
 The add-on only uses relative imports (an installed extension is ``bl_ext.<repo>.<id>``).
 For tests we register a bare package object pointing at the repository root, so
 ``markerless_mocap.core`` imports without running ``__init__.py`` (which needs bpy).
+
+The tests are arranged by layer (:data:`LAYERS`):
+
+* ``tests/core``: the engine (NumPy, SciPy, OpenCV; no bpy, no whole-take tracking), and the
+  documentation's cross-references: ``make test-quick`` runs them, without the ``slow`` ones;
+* ``tests/blender``: whatever imports bpy or registers the add-on (operators, panels,
+  exports, retargeting, the studio's renders, the extension install, registration);
+* ``tests/e2e``: takes tracked end to end (the command line, batch, automatic start).
+
+Test data: ``data/demo_take`` at the repository root, calibration files in ``tests/data``.
+Test files import helpers from each other across the layers (``from test_operators_body
+import cached_take``): the three folders are put on ``sys.path`` here, so a file runs on its
+own as well as in the whole suite.  Tests taking more than about 10 s are marked ``slow``.
 """
 import os
 import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TESTS = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(TESTS)
+#: the folders of tests/ holding test files, one per layer
+LAYERS = ("core", "blender", "e2e")
 sys.path.insert(0, ROOT)
+for _layer in LAYERS:
+    if os.path.join(TESTS, _layer) not in sys.path:
+        sys.path.append(os.path.join(TESTS, _layer))
 import _pkgalias  # noqa: E402
 
 _pkgalias.install()
@@ -41,8 +60,8 @@ def scene(addon):
 # ------------------------------------------------------------------ the second environment
 #: What ``make test`` also runs on bpy 5.3 / Python 3.13 / NumPy 2 (Blender 5.1-5.3), after
 #: the whole suite on bpy 4.5 / Python 3.11 / NumPy 1.26 (Blender 4.2-5.0): ``pytest -m
-#: both_pythons``.  Entries are test files, or ``file::test`` for single tests (every
-#: parametrisation).  Chosen to keep the second run at a few minutes:
+#: both_pythons``.  Entries are test file names (without their layer folder), or
+#: ``file::test`` for single tests (every parametrisation).  Chosen to keep the second run at a few minutes:
 #:
 #: * the Blender-facing files, since the Blender API is what changes between 4.5 and 5.x
 #:   (layered actions, video output, the sequencer): every operator, panel, export and
@@ -54,8 +73,8 @@ def scene(addon):
 #:
 #: Left to 3.11 only: the end-to-end tracking of whole takes (test_track_cli,
 #: test_working_resolution, test_noisy_take, test_fisheye_take, most of test_autoinit: about
-#: 9 minutes), whose arithmetic the core files cover.  ``tests/test_register.py`` checks that
-#: every test file using bpy is listed here.
+#: 9 minutes), whose arithmetic the core files cover.  ``tests/blender/test_register.py``
+#: checks that every test file using bpy is listed here.
 BOTH_PYTHONS = {
     # Blender-facing
     "test_blender_camera.py", "test_bvh.py", "test_clean_ops.py", "test_export_anim.py",
@@ -92,14 +111,16 @@ BOTH_PYTHONS = {
 
 
 def both_pythons(path_name, test_name):
-    """Whether test ``test_name`` (its function name) of file ``path_name`` is in
-    :data:`BOTH_PYTHONS`."""
+    """Whether test ``test_name`` (its function name) of file ``path_name`` (its name, without
+    the folder) is in :data:`BOTH_PYTHONS`."""
     return path_name in BOTH_PYTHONS or f"{path_name}::{test_name}" in BOTH_PYTHONS
 
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "both_pythons: also run on bpy 5.3 / Python 3.13 / NumPy 2 "
                                        "by `make test` (tests/conftest.py: BOTH_PYTHONS)")
+    config.addinivalue_line("markers", "slow: takes more than about 10 s on the 2-core machine "
+                                       "(left out by `make test-quick`)")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -116,7 +116,7 @@ def test_operator_modules_is_one_tuple():
 def _build_tool():
     import importlib.util
     import os
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     spec = importlib.util.spec_from_file_location(
         "build_extension", os.path.join(root, "tools", "build_extension.py"))
     mod = importlib.util.module_from_spec(spec)
@@ -126,7 +126,7 @@ def _build_tool():
 
 def _pins(name):
     """``{project: version}`` of a requirements file's ``==`` pins (normalised names)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     pins = {}
     for line in open(os.path.join(root, name)):
         line = line.split("#")[0].strip()
@@ -275,12 +275,17 @@ def test_menus_draw_registered_operators():
 
 def test_every_blender_test_runs_on_both_pythons():
     """A test file using bpy is in tests/conftest.py's BOTH_PYTHONS (whole, or some of its
-    tests), so `make test` runs it on bpy 5.3 too; every entry names a real test."""
+    tests), so `make test` runs it on bpy 5.3 too; every entry names a real test.  Entries
+    are file names without their layer folder (tests/core, tests/blender, tests/e2e), so no
+    two test files may share a name."""
     import glob
     import re
-    from conftest import BOTH_PYTHONS
-    here = os.path.dirname(os.path.abspath(__file__))
-    files = {os.path.basename(p): open(p).read() for p in glob.glob(os.path.join(here, "test_*.py"))}
+    from conftest import BOTH_PYTHONS, LAYERS
+    tests = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    paths = sorted(glob.glob(os.path.join(tests, "**", "test_*.py"), recursive=True))
+    assert paths and all(os.path.relpath(os.path.dirname(p), tests) in LAYERS for p in paths), paths
+    files = {os.path.basename(p): open(p).read() for p in paths}
+    assert len(files) == len(paths), "two test files share a name"
     listed = {e.split("::")[0] for e in BOTH_PYTHONS}
     for name, text in files.items():
         if re.search(r"^\s*(import bpy|bpy = pytest.importorskip|pytest.importorskip\(\"bpy\"\))", text, re.M):
@@ -298,7 +303,7 @@ def test_layers_import_downwards_only():
     them through bpy.ops); blender/ and studio/ import neither operators/ nor panels/; core/
     imports no bpy and nothing above it.  Relative imports only."""
     import ast
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     up = {"operators": {"operators", "panels"}, "panels": {"operators"}, "headless": {"operators", "panels"},
           "blender": {"operators", "panels", "headless"}, "studio": {"operators", "panels", "headless"},
           "core": {"operators", "panels", "headless", "blender", "studio"}}

@@ -180,7 +180,7 @@ def test_cli_uses_the_list_saved_on_the_target_or_a_preset(rigs, tmp_path):
     bpy.data.libraries.write(str(rig), {tgt}, fake_user=True)
     preset = tmp_path / "map.json"
     rm.write_preset(str(preset), rows[:12])
-    cli = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "cli.py")
+    cli = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "cli.py")
     for extra, n, used in (([], 18, "Hero.001's bone list"), (["--map-preset", str(preset)], 12, "preset"),
                            (["--map", "mixamo"], 19, "mixamo")):
         out = tmp_path / f"out{n}.blend"

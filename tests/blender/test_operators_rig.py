@@ -9,7 +9,7 @@ bpy = pytest.importorskip("bpy")
 
 from markerless_mocap.core import calib_io  # noqa: E402
 
-DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "calib")
+DATA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "calib")   # tests/data
 POSE2SIM = os.path.join(DATA, "pose2sim_m.toml")
 BROKEN = os.path.join(DATA, "broken_syntax.toml")
 NO_ROT = os.path.join(DATA, "missing_rotation.toml")

@@ -360,7 +360,7 @@ def test_track_modal_shows_progress_and_the_stop_button_keeps_the_frames_tracked
 
 
 # ------------------------------------------------------------------ one code path with the command line
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEMO = os.path.join(ROOT, "data", "demo_take")
 DEMO_CAMS = ("cam01", "cam02", "cam03", "cam05")
 

@@ -243,7 +243,7 @@ def test_cli_track_init_auto_says_how_far_to_trust_the_start(tmp_path):
     from test_operators_body import cached_take
     d = cached_take(**AUTO_TAKE)
     cams = load_calibration(os.path.join(d, "calib.toml"))
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     args = [sys.executable, os.path.join(root, "cli.py"), "track", "--calib", os.path.join(d, "calib.toml")]
     for c in cams:
         args += ["--video", os.path.join(d, "videos", f"{c.name}.mp4"),

@@ -39,7 +39,7 @@ pytest.importorskip("bpy")
 
 from test_operators_body import tiny_take  # noqa: E402  (shared tiny take, rendered once)
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PKG = "bl_ext.user_default.markerless_mocap"
 
 CHILD = textwrap.dedent('''

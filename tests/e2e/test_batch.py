@@ -5,7 +5,7 @@ mid-run.
 The cluster test tracks 2 frames of data/demo_take at a small working resolution per take
 (about 15 s each on a loaded 2-core machine; a minute and a half in all).  It runs on the
 Python 3.11 environment only (not in conftest.BOTH_PYTHONS): end-to-end tracking is left to
-3.11, like tests/test_track_cli.py.
+3.11, like tests/e2e/test_track_cli.py.
 """
 import json
 import os
@@ -20,7 +20,7 @@ import pytest
 from markerless_mocap.core import batch as B
 from markerless_mocap.core.errors import MocapInputError
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEMO = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 SWITCHES = {"work_actor_px": False, "no_report": True, "no_blend": True, "oriented_edges": True, "model": False}

@@ -12,7 +12,7 @@ from markerless_mocap.core import evaluate
 from markerless_mocap.core.trc import read_trc
 from markerless_mocap.studio.film import Noise, refilm_take
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 FRAMES = 6

@@ -9,7 +9,7 @@ from markerless_mocap.core.calib_io import load_calibration, save_toml
 from markerless_mocap.core.camera import Camera, look_at_rotation, rodrigues
 from markerless_mocap.core.errors import CalibrationError
 
-DATA = os.path.join(os.path.dirname(__file__), "data", "calib")
+DATA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "calib")   # tests/data
 
 
 def p(*names):

@@ -6,7 +6,7 @@ import types
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = os.path.join(ROOT, "cli.py")
 DATA = os.path.join(ROOT, "tests", "data", "calib")
 POSE2SIM = os.path.join(DATA, "pose2sim_m.toml")

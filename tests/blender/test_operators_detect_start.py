@@ -11,7 +11,7 @@ bpy = pytest.importorskip("bpy")
 
 from markerless_mocap.core import detector  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEMO = os.path.join(ROOT, "data", "demo_take")
 CALIB = os.path.join(DEMO, "calib.toml")
 INIT = os.path.join(DEMO, "gt", "init_joints.json")

@@ -1,7 +1,7 @@
 """core.tracker's lost test: a limb the model has lost leaves a long stretch of the
 silhouettes' outline unexplained (``outline_check``, ``FrameResult.unexplained_m``).
 
-Synthetic scene of tests/test_tracker_flips.py: four cameras around the generic cone
+Synthetic scene of tests/core/test_tracker_flips.py: four cameras around the generic cone
 body, silhouettes rasterised from the true cones.  At the true pose no stretch of outline
 is unexplained and the frame is not lost; with the model's right forearm folded back
 against the upper arm (or the left leg folded up), the true limb's outline is unexplained

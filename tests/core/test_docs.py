@@ -12,7 +12,7 @@ Plain text checks, no bpy: cheap enough for both Pythons (tests/conftest.py BOTH
 import os
 import re
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 METHOD = os.path.join(ROOT, "docs", "method.md")
 #: folders that are not the repository's own code (environments, build and run outputs)
 SKIP_DIRS = {"wheels", "dist", "build", "cache", "out", "__pycache__", "node_modules"}

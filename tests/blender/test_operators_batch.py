@@ -11,7 +11,7 @@ bpy = pytest.importorskip("bpy")
 
 from markerless_mocap.core import batch as B  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEMO = os.path.join(ROOT, "data", "demo_take")
 
 

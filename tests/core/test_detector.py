@@ -11,7 +11,7 @@ from markerless_mocap.core.calib_io import load_calibration
 from markerless_mocap.core.features import compute_features
 from markerless_mocap.core.trc import read_trc
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 needs_detector = pytest.mark.skipif(not detector.available(), reason="mediapipe is not importable")
 

@@ -18,7 +18,7 @@ from markerless_mocap.core.pipeline import (TUNED_ACTOR_PX, actor_heights_px, lo
 from markerless_mocap.core.tracker import TrackerConfig
 from markerless_mocap.core.video import FrameSource, ScaledSource, open_footage
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 

@@ -13,7 +13,7 @@ from markerless_mocap.core.errors import FootageError
 from markerless_mocap.core.tracker import Tracker
 from markerless_mocap.core.video import FrameSource, open_footage
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 

@@ -11,7 +11,7 @@ from markerless_mocap.core import detector, evaluate
 from markerless_mocap.core.joints import TRC_JOINTS
 from markerless_mocap.core.trc import read_trc
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 
@@ -223,7 +223,7 @@ def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_
 def test_an_automatic_start_without_plates_finds_the_actor_on_the_segmenter(tmp_path):
     """--init auto and no --plate: the start and the take are found on the person segmenter's
     masks (the background learnt from these frames holds the still actor, and the start is
-    refused on it: tests/test_autoinit.py); the first frames within 30 mm of the truth."""
+    refused on it: tests/e2e/test_autoinit.py); the first frames within 30 mm of the truth."""
     a = track_args(tmp_path / "auto", frames="0:4", extra=("--no-blend",))
     i = a.index("--plate")
     a = a[:i] + a[i + 2 * len(CAMS):]
