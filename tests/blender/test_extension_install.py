@@ -41,6 +41,9 @@ from test_operators_body import tiny_take  # noqa: E402  (shared tiny take, rend
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PKG = "bl_ext.user_default.markerless_mocap"
+#: the platform zip (built once for the module, ~16 s) and a Blender run of the installed
+#: extension (~20 s)
+pytestmark = pytest.mark.slow
 
 CHILD = textwrap.dedent('''
     import json, os, sys

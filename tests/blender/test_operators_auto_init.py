@@ -97,6 +97,7 @@ def test_automatic_start_with_this_body_keeps_its_sizes(loaded, take, tmp_path):
         bpy.ops.mocap.auto_initialise(use_body=True)
 
 
+@pytest.mark.slow
 def test_automatic_start_modal_finds_the_blocking_start_and_a_cancel_changes_nothing(loaded, monkeypatch):
     """The modal path (the search in the worker thread, the timer ticked by hand): stopped in
     the orientation search, no armature is built and nothing changes; run to the end, it

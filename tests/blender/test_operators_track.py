@@ -63,6 +63,7 @@ def _check_track_action(scene, obj, act, frames):
     assert all(0.5 < p.root_t[2] < 1.3 for p in poses)
 
 
+@pytest.mark.slow
 def test_track_keys_every_frame_new_action_per_run_and_reload(ready, tmp_path):
     scene = ready
     obj = scene.mocap.body_object
@@ -271,6 +272,7 @@ def test_a_lost_first_frame_without_plates_is_reported(ready):
     assert job.done and job.error is None and job.residuals[0] < 0.7 * off
 
 
+@pytest.mark.slow
 def test_blender_tracks_like_the_command_line(ready):
     """The Blender track job and core.pipeline.track_frames (the command line's loop), given
     the same cameras, footage, skeleton, cones and first pose, build the same tracker
@@ -365,6 +367,7 @@ DEMO = os.path.join(ROOT, "data", "demo_take")
 DEMO_CAMS = ("cam01", "cam02", "cam03", "cam05")
 
 
+@pytest.mark.slow
 def test_the_command_line_and_the_track_operator_track_the_same_take_alike(scene, tmp_path, monkeypatch):
     """Issue 17: `cli.py track --init-joints` and Blender's Import Rig / Import Footage / Build
     Body and Initialise Pose from the joints file / Track, on the same calibration, footage,

@@ -98,6 +98,7 @@ def test_auto_initialise_and_reinitialise(frame0):
     assert tr.history and tr.history[-1] is p2
 
 
+@pytest.mark.slow
 def test_tracker_reinitialises_after_a_run_of_lost_frames(frame0):
     """The tracker's own path: frames still lost after recovery, ``reinit_after`` of them
     in a row, trigger core.orientation.reinitialise; the report lists the frame."""
@@ -164,6 +165,7 @@ def test_hull_floor_ignores_stray_voxels_under_the_feet():
     assert vh.hull_floor(np.r_[thin, feet, body], v) == pytest.approx(-0.06)
 
 
+@pytest.mark.slow
 def test_auto_track_at_a_working_resolution():
     """``--init auto`` with a working resolution: the cameras, footage and backgrounds are
     resized once (resizing the already-resized cameras again rounded one a pixel narrower
@@ -206,6 +208,7 @@ def test_auto_start_with_the_actors_body_model(frame0):
         ai.auto_initialise(cams, obs, n_yaws=4, keep=1, actor_model=(tall, bd.make_body(tall)))
 
 
+@pytest.mark.slow
 def test_auto_track_with_the_actors_body_model_never_resizes_it():
     from test_operators_body import cached_take
     from markerless_mocap.core import body as bd
@@ -233,6 +236,7 @@ def test_auto_track_with_the_actors_body_model_never_resizes_it():
     assert err < 0.05, err
 
 
+@pytest.mark.slow
 def test_cli_track_init_auto_says_how_far_to_trust_the_start(tmp_path):
     """``cli.py track --init auto`` (the batch path): the take is written, report.json holds
     the start's report, and the command line says how the start went -- its confidence and

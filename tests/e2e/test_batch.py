@@ -199,6 +199,7 @@ def _kill_group(proc):
     proc.wait(timeout=30)
 
 
+@pytest.mark.slow
 def test_cluster_loses_a_worker_and_every_good_take_is_written_once(tmp_path):
     pytest.importorskip("distributed")
     import psutil  # noqa: F401  (distributed's own requirement)

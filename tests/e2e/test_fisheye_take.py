@@ -5,6 +5,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 
 from markerless_mocap.core import evaluate
 from markerless_mocap.core.calib_io import load_calibration
@@ -26,6 +27,7 @@ def test_warp_maps_send_each_fisheye_pixel_to_its_ray_in_the_render():
     np.testing.assert_allclose(fish.project(X), np.column_stack([u, v]), atol=2e-3)
 
 
+@pytest.mark.slow
 def test_a_fisheye_take_tracks_from_the_command_line(tmp_path):
     d = rephotograph_take(TAKE, str(tmp_path / "fish"), frames=3, plate_frames=5)
     cams = load_calibration(os.path.join(d, "calib.toml"))

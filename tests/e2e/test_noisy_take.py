@@ -41,6 +41,7 @@ def _track(take, out, *extra):
     return rep, evaluate.summary(est, gt)["mpjpe_mm"]
 
 
+@pytest.mark.slow
 def test_a_noisy_camera_is_tracked_with_the_model_prior(noisy, tmp_path):
     """With the prior (the default) the noisy take tracks within 20 mm, no frame lost; the
     plate alone loses the dark trousers (taken for the floor's shadow under the noise) and

@@ -16,6 +16,8 @@ from markerless_mocap.core.video import FrameSource, open_footage
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
+#: each test reads (and the last tracks) frames of the 800x600 demo take: 10-18 s apiece
+pytestmark = pytest.mark.slow
 
 
 def _take():

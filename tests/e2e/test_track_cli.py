@@ -41,6 +41,7 @@ def tracked(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_track_writes_every_output(tracked):
     for n in ("take.blend", "take.bvh", "take.trc", "report.json", "body_model.json"):
         assert (tracked / n).is_file(), n
@@ -76,6 +77,7 @@ def test_track_writes_every_output(tracked):
     assert not [p for p in os.listdir(tracked.parent) if p.startswith(".")]
 
 
+@pytest.mark.slow
 def test_track_switches_are_reported(tmp_path):
     """--particle-filters --oriented-edges --no-collisions --no-mirror-hypotheses --no-straighten
     --no-reinit reach the tracker and the report says so, with how often each limb-end filter
@@ -97,6 +99,7 @@ def test_track_switches_are_reported(tmp_path):
     assert evaluate.summary(est, gt)["mpjpe_mm"] < 60.0
 
 
+@pytest.mark.slow
 def test_track_is_accurate_on_the_first_frames(tracked):
     est = read_trc(str(tracked / "take.trc"))["positions"]
     gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:3]
@@ -147,6 +150,7 @@ def test_wrong_video_count_and_unknown_camera(tmp_path):
     assert r.returncode == 2 and "cam99" in r.stderr
 
 
+@pytest.mark.slow
 def test_the_body_model_of_a_take_starts_the_next_one(tracked, tmp_path):
     """Every take writes the actor's sized model; ``--body-model`` starts another take with
     its lengths and cones as they are (no re-sizing), and a wrong file is refused by name."""
@@ -190,6 +194,7 @@ def _without_plates(out, frames, extra=()):
     return a
 
 
+@pytest.mark.slow
 def test_without_plates_and_without_the_model_prior_a_still_actor_is_reported(tracked, tmp_path):
     """No --plate, --model-prior off and --segmenter off: the background is learnt from the
     footage, where the demo's actor (arms only, feet and trunk still) is background too; the
@@ -206,6 +211,7 @@ def test_without_plates_and_without_the_model_prior_a_still_actor_is_reported(tr
     assert f"warning: {w}" in r.stderr
 
 
+@pytest.mark.slow
 def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_path):
     """No --plate (default --model-prior on): the silhouettes are segmented around the
     model's predicted projection, so the still actor is seen: no frame lost, no warning, and
@@ -219,6 +225,7 @@ def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_
     assert evaluate.summary(est, gt)["mpjpe_mm"] < 30.0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not detector.available(), reason="mediapipe is not importable")
 def test_an_automatic_start_without_plates_finds_the_actor_on_the_segmenter(tmp_path):
     """--init auto and no --plate: the start and the take are found on the person segmenter's
@@ -238,6 +245,7 @@ def test_an_automatic_start_without_plates_finds_the_actor_on_the_segmenter(tmp_
     assert evaluate.summary(est, gt)["mpjpe_mm"] < 30.0
 
 
+@pytest.mark.slow
 def test_footage_at_another_size_than_calibrated_is_fitted_and_said(tracked, tmp_path):
     """A calibration made at twice the footage's resolution (cam01: the footage is a proxy)
     and one whose window is 8 px shorter than the encoded frames (cam03: codec padding)
@@ -267,6 +275,7 @@ def test_footage_at_another_size_than_calibrated_is_fitted_and_said(tracked, tmp
     assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_cameras_that_started_early_are_aligned_by_offset(tracked, tmp_path):
     """cam02 started recording 3 frames before the others (its footage: 3 other frames,
     then the take, as a lossless image sequence): with --offset cam02=3 the take tracks as
@@ -297,6 +306,7 @@ def test_cameras_that_started_early_are_aligned_by_offset(tracked, tmp_path):
     assert r.returncode == 2 and "cam09" in r.stderr and not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_the_take_frame_rate_is_the_footage_s_or_the_one_given(tmp_path):
     """Image sequences state no frame rate: 30 fps is assumed and said; ``--fps`` sets the
     take's (BVH frame time, TRC rate, report), overriding what a video says, with a note
@@ -401,6 +411,7 @@ def test_qca_named_footage_leaves_out_the_cameras_without_video():
         _footage_arg(["a.mp4"], rig, "video", leave_out=True)
 
 
+@pytest.mark.slow
 def test_qca_rig_with_a_marker_only_camera_tracks_with_the_named_videos(tmp_path):
     """A Qualisys file with the take's 4 cameras (model="none"), a marker-only camera and an
     inactive one; videos and plates given by name: the marker-only camera is left out and

@@ -10,6 +10,7 @@ unscaled they are flagged lost.  The resized cameras and frames are consistent."
 import os
 
 import numpy as np
+import pytest
 
 from markerless_mocap.core.calib_io import load_calibration
 from markerless_mocap.core.camera import Camera
@@ -94,6 +95,7 @@ def test_scaled_source_resizes_frames():
             x.close()
 
 
+@pytest.mark.slow
 def test_upscaled_footage_tracks_like_the_original():
     cams, src, plates = _take()
     try:
