@@ -17,7 +17,7 @@ STAMP313 := $(VENV313)/.installed
 # an older environment (opencv-contrib-python-headless) is not left with two of them.
 OTHER_OPENCV := opencv-contrib-python-headless opencv-contrib-python opencv-python
 
-.PHONY: env env313 lint test test311 test313 demo bench bench-batch extension clean
+.PHONY: env env313 lint test test311 test313 test-quick demo bench bench-batch extension clean
 
 env: $(STAMP)
 
@@ -48,7 +48,12 @@ test: test311 test313
 test311: env lint
 	$(PY) -m pytest -q --rootdir=tests tests
 
-# ruff with pyproject.toml's rules, on the whole tree (part of `make test`)
+# The engine's tests alone (tests/core, without the `slow` ones) in .venv (Python 3.11):
+# about a minute, for the edit-test loop.  tests/blender and tests/e2e only run in `make test`.
+test-quick: env
+	$(PY) -m pytest -q --rootdir=tests -m "not slow" tests/core
+
+# ruff with ruff.toml's rules, on the whole tree (part of `make test`)
 lint: env
 	$(VENV)/bin/ruff check .
 
