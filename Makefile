@@ -49,7 +49,7 @@ test311: env lint
 	$(PY) -m pytest -q --rootdir=tests tests
 
 # The engine's tests alone (tests/core, without the `slow` ones) in .venv (Python 3.11):
-# about a minute, for the edit-test loop.  tests/blender and tests/e2e only run in `make test`.
+# under a minute (44 s on the loaded 2-core machine), for the edit-test loop.  tests/blender and tests/e2e only run in `make test`.
 test-quick: env
 	$(PY) -m pytest -q --rootdir=tests -m "not slow" tests/core
 
