@@ -10,7 +10,8 @@ The tests are arranged by layer (:data:`LAYERS`):
   documentation's cross-references: ``make test-quick`` runs them, without the ``slow`` ones;
 * ``tests/blender``: whatever imports bpy or registers the add-on (operators, panels,
   exports, retargeting, the studio's renders, the extension install, registration);
-* ``tests/e2e``: takes tracked end to end (the command line, batch, automatic start).
+* ``tests/e2e``: takes tracked end to end (the command line, batch, automatic start, the
+  read-ahead on the demo take).
 
 Test data: ``data/demo_take`` at the repository root, calibration files in ``tests/data``.
 Test files import helpers from each other across the layers (``from test_operators_body
