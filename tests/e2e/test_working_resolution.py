@@ -10,6 +10,7 @@ unscaled they are flagged lost.  The resized cameras and frames are consistent."
 import os
 
 import numpy as np
+import pytest
 
 from markerless_mocap.core.calib_io import load_calibration
 from markerless_mocap.core.camera import Camera
@@ -18,7 +19,7 @@ from markerless_mocap.core.pipeline import (TUNED_ACTOR_PX, actor_heights_px, lo
 from markerless_mocap.core.tracker import TrackerConfig
 from markerless_mocap.core.video import FrameSource, ScaledSource, open_footage
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 
@@ -94,6 +95,7 @@ def test_scaled_source_resizes_frames():
             x.close()
 
 
+@pytest.mark.slow
 def test_upscaled_footage_tracks_like_the_original():
     cams, src, plates = _take()
     try:

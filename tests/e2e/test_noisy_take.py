@@ -12,7 +12,7 @@ from markerless_mocap.core import evaluate
 from markerless_mocap.core.trc import read_trc
 from markerless_mocap.studio.film import Noise, refilm_take
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TAKE = os.path.join(ROOT, "data", "demo_take")
 CAMS = ("cam01", "cam02", "cam03", "cam05")
 FRAMES = 6
@@ -41,6 +41,7 @@ def _track(take, out, *extra):
     return rep, evaluate.summary(est, gt)["mpjpe_mm"]
 
 
+@pytest.mark.slow
 def test_a_noisy_camera_is_tracked_with_the_model_prior(noisy, tmp_path):
     """With the prior (the default) the noisy take tracks within 20 mm, no frame lost; the
     plate alone loses the dark trousers (taken for the floor's shadow under the noise) and
