@@ -8,7 +8,7 @@ people can reach.
 Mapping onto ``core.skeleton.DOF_NAMES`` (the open part, chosen here).  Zero of every DOF
 is the model's rest pose: standing, arms hanging along the body **palms forward**
 (anatomical position), feet flat pointing forward, head straight.  Signs were derived
-from the frame axes in ``core.skeleton`` and are checked by FK in tests/test_clean_ops.py:
+from the frame axes in ``core.skeleton`` and are checked by FK in tests/blender/test_clean_ops.py:
 
 ==========================  ====================================  ==============================
 limit                       DOF expression (degrees)              range (deg), source

@@ -30,7 +30,7 @@ is ``g = (X - c)^T n = a b (1 + k c3) - b c1 cos(theta) - a c2 sin(theta) = 0``
 (eq 4.50-4.52 are the same expressions).  A rim sample at fixed height z,
 ``X = (a w cos, b w sin, z)`` with ``w = 1 + k z``, then moves by
 ``dX/dmu = dX/dmu|_theta + X_theta theta_mu``.  Checked against central finite
-differences in tests/test_sizing.py.
+differences in tests/core/test_sizing.py.
 
 Conventions fixed here (open in the thesis): the size parameters optimised are
 ``(a, b, taper)`` per cone with the height ``h`` fixed by the skeleton

@@ -10,7 +10,7 @@ edge goes to the module an import binds: ``from ..core import camera`` to
 ``core.camera`` (a module), ``from ..core.camera import Camera`` to ``core.camera``,
 ``from . import x`` in a package's ``__init__`` to ``<package>.x``.  Imports of anything
 outside the package (``bpy``, ``numpy``) are kept apart, by their top-level name.
-``tests/test_layers.py`` checks the graph has no cycle and keeps the layer rule.
+``tests/blender/test_layers.py`` checks the graph has no cycle and keeps the layer rule.
 """
 import ast
 import os

@@ -6,7 +6,7 @@ change a single result).
     python tools/lm_identity.py save OUT.npz       # run every fit, save its outputs
     python tools/lm_identity.py compare OUT.npz    # run again, np.array_equal per output
 
-The inputs are the tests' own (tests/test_cost.py, test_sizing.py, test_triangulate.py:
+The inputs are the tests' own (tests/core/test_cost.py, test_sizing.py, test_triangulate.py:
 their scene builders, cameras, seeds) plus a few variants of each fit's options, so that
 every branch of every loop runs: the tracker's LM (``core.cost.levenberg_marquardt``: all
 DOFs and a mask, redraw on / off, ``x0``, ``tol``, ``lam0``, ``max_iter`` 0 / 1), the pose
@@ -65,7 +65,7 @@ def _body(prefix, body, out):
 
 # ------------------------------------------------------------------ the tracker's LM
 def _synthetic_scene(rng):
-    """tests/test_cost.py::test_lm_recovers_perturbed_pose_on_synthetic_maps's scene: chamfer
+    """tests/core/test_cost.py::test_lm_recovers_perturbed_pose_on_synthetic_maps's scene: chamfer
     maps drawn from the true pose's own projected rims, a start 10 deg / 5 cm off."""
     import cv2
     skel = sk.Skeleton.generic()
@@ -98,7 +98,7 @@ def _synthetic_scene(rng):
 
 
 def _random_scene(term):
-    """tests/test_cost.py::test_cost_jacobian_vs_finite_differences's scene: smooth random
+    """tests/core/test_cost.py::test_cost_jacobian_vs_finite_differences's scene: smooth random
     maps and points (an LM that rejects steps often)."""
     rng = np.random.default_rng(7)
     skel = sk.Skeleton.generic()
@@ -163,7 +163,7 @@ def fits_cost(out):
 
 # ------------------------------------------------------------------ joints
 def _joint_frames(n=4, seed=3):
-    """tests/test_sizing.py::test_fit_skeleton_multi_noisy_joints's joints."""
+    """tests/core/test_sizing.py::test_fit_skeleton_multi_noisy_joints's joints."""
     rng = np.random.default_rng(seed)
     L = sk.generic_lengths(1.55)
     L.update(thigh=0.36, shin=0.40, upper_arm=0.27, forearm=0.21, hip_width=0.17, shoulder_width=0.33)
