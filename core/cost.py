@@ -355,12 +355,12 @@ class ChamferCost:
             if jac:
                 _, Juv = ob.cam.project_jacobian(cg.P[idx])
                 dP = rm.rim_point_jacobian(cg.rim, twists, sliding=cfg.sliding).reshape(-1, 3, sk.N_DOF)[idx]
-                duv = np.einsum("nij,njd->nid", Juv, dP)            # (n, 2, D)
-                Js.append(cg.dr_model[:, None] * np.einsum("ni,nid->nd", cg.g, duv))
+                duv = Juv @ dP                                       # (n, 2, D)
+                Js.append(cg.dr_model[:, None] * (cg.g[:, None, :] @ duv)[:, 0])
             if cg.r_outside is not None:
                 rs.append(cg.r_outside)
                 if jac:
-                    Js.append(cg.dr_outside[:, None] * np.einsum("ni,nid->nd", cg.g_outside, duv))
+                    Js.append(cg.dr_outside[:, None] * (cg.g_outside[:, None, :] @ duv)[:, 0])
             # image -> model
             if self.subsets is not None and len(idx) > 1:
                 for Y, w, cap, rob in self.subsets[ci]:

@@ -106,15 +106,19 @@ def rim_point_jacobian(rims, twists, sliding=True):
     twists : (C, 6, D) spatial twist Jacobian of each cone (``Kinematics.segment_twists``).
     Returns (C, 2, N, 3, D).  With ``sliding=False`` only the rigid term A is kept.
     """
-    om, v = twists[:, :3, :], twists[:, 3:, :]                  # (C, 3, D)
-    P = rims.P
-    # omega x P + v for every column: cross over the 3-axis
-    rig = np.cross(om[:, None, None, :, :].transpose(0, 1, 2, 4, 3),
-                   P[:, :, :, None, :]).transpose(0, 1, 2, 4, 3) + v[:, None, None, :, :]
+    om, v = twists[:, None, None, :3, :], twists[:, None, None, 3:, :]   # (C, 1, 1, 3, D)
+    P = rims.P[..., None]                                                # (C, 2, N, 3, 1)
+    # omega x P + v for every column, component by component
+    rig = np.empty(rims.P.shape + (twists.shape[-1],))
+    rig[..., 0, :] = om[..., 1, :] * P[..., 2, :] - om[..., 2, :] * P[..., 1, :]
+    rig[..., 1, :] = om[..., 2, :] * P[..., 0, :] - om[..., 0, :] * P[..., 2, :]
+    rig[..., 2, :] = om[..., 0, :] * P[..., 1, :] - om[..., 1, :] * P[..., 0, :]
+    rig += v
     if not sliding:
         return rig
     dth = np.einsum("cks,csd->ckd", rims.dtheta, twists)        # (C, 2, D)
-    return rig + rims.Xtheta_w[..., None] * dth[:, :, None, None, :]
+    rig += rims.Xtheta_w[..., None] * dth[:, :, None, None, :]
+    return rig
 
 
 def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
