@@ -21,6 +21,7 @@ from .confidence import CSV_FILE as CONFIDENCE_CSV, write_confidence_csv
 from .cost import CameraObs
 from .errors import MocapInputError
 from .features import BackgroundModel, compute_features, image_cues
+from .threads import one_blas_thread
 from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
 from .rims import body_mask
@@ -652,8 +653,9 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
         return images, frame_cues(images, bgs, prior=model_prior, detectors=detectors)
 
     # the next frame's images and cues are read on another thread while this one is fitted
+    # one BLAS thread: the fit's matrices are small, and the read-ahead needs the other core
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool, \
-            ThreadPoolExecutor(max_workers=1) as ahead, _closing(detectors):
+            ThreadPoolExecutor(max_workers=1) as ahead, _closing(detectors), one_blas_thread():
         nxt = None
         for n, fi in enumerate(frames):
             if cancel is not None and cancel.is_set():

@@ -152,10 +152,12 @@ def test_manifest_lists_both_pythons_wheels_for_every_platform():
             or (abi == "abi3" and py.startswith("cp3")), w
         assert tool._wheel_platforms(w), w
     # per platform's zip: SciPy per Python (Blender 4.2-5.0: 3.11, 5.1-5.3: 3.13), one abi3
-    # OpenCV for both, and the person detector's wheels (requirements-detector.txt) for 3.11
+    # OpenCV and one pure-Python threadpoolctl for both, and the person detector's wheels
+    # (requirements-detector.txt) for 3.11
     detector = {(p, v, "3.11") for p, v in _pins("requirements-detector.txt").items()}
     expected = {("scipy", "1.15.3", "3.11"), ("scipy", "1.16.3", "3.13"),
-                ("opencv-python-headless", "4.11.0.86", "3.11")} | detector
+                ("opencv-python-headless", "4.11.0.86", "3.11"),
+                ("threadpoolctl", _pins("requirements-dev.txt")["threadpoolctl"], "3.11")} | detector
     have = {p: {tool._wheel_project(w) + (tool._wheel_python(w),) for w in tool.platform_wheels(m, p)}
             for p in m["platforms"]}
     assert have == {p: expected for p in tool.PLATFORM_TAGS}
@@ -164,6 +166,7 @@ def test_manifest_lists_both_pythons_wheels_for_every_platform():
     for p in m["platforms"]:
         names = {py: {tool._wheel_project(w)[0] for w in ws} for py, ws in per[p].items()}
         assert "mediapipe" in names["3.11"] and "matplotlib" in names["3.11"]
+        assert "threadpoolctl" in names["3.11"] and "threadpoolctl" in names["3.13"], p
         assert names["3.13"].isdisjoint({"mediapipe", "matplotlib", "pillow", "contourpy", "kiwisolver",
                                          "fonttools"}), (p, names["3.13"])
     # macOS x64 takes mediapipe's x86_64 wheel, arm64 its universal2 one; protobuf's universal2
