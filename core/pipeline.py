@@ -750,6 +750,19 @@ def _rounded(v, digits=3):
     return round(float(v), digits) if np.isfinite(v) else None
 
 
+def json_safe(obj):
+    """``obj`` (dicts, lists, tuples, numbers, strings, None) with every float that is not
+    finite made None: strict JSON has no NaN or Infinity (Python's ``json`` would write
+    them, and browsers' and most languages' parsers refuse the file)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
+
+
 def confidence_report(state, digits=3):
     """report.json's confidence entries of a take: ``joint_confidence`` (per frame, joint
     name -> value), ``joint_confidence_mean`` (per joint over the take), ``cone_confidence``
@@ -793,7 +806,7 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
         "near_fraction": [float(r) for r in state.near_fraction],
         "lost": [int(f) for f in state.lost],
         "coverage": [float(c) for c in state.coverage],
-        "unexplained_outline_m": [round(float(c), 3) for c in state.unexplained_m],
+        "unexplained_outline_m": [_rounded(c) for c in state.unexplained_m],
         "max_penetration_m": float(max(state.penetration_m)) if state.penetration_m else 0.0,
         "extensions": state.extensions_report(),
         "init_joint_rms_m": state.init_rms_m,
@@ -812,5 +825,5 @@ def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=No
     save_body_model(os.path.join(out_dir, BODY_MODEL_FILE), state.skel, state.body,
                     extra={"frames": report["frame_indices"][:1] + report["frame_indices"][-1:],
                            "cameras": report["cameras"]})
-    atomic_write_text(os.path.join(out_dir, "report.json"), json.dumps(report, indent=1))
+    atomic_write_text(os.path.join(out_dir, "report.json"), json.dumps(json_safe(report), indent=1, allow_nan=False))
     return report

@@ -59,3 +59,15 @@ def test_a_lost_first_frame_is_reported_with_its_likely_cause():
     w2 = pl.start_warning(7, _res(True), [None, object()])     # one camera has a plate
     assert "no background plate" not in w2 and "check the start" in w2
     assert pl.learnt_from_take(None) and pl.learnt_from_take([None]) and not pl.learnt_from_take([None, 1])
+
+
+def test_report_values_that_are_not_finite_become_null():
+    """A frame whose model had no visible sample has an infinite residual and unexplained
+    outline: report.json must stay strict JSON (no NaN / Infinity tokens)."""
+    import json
+    rep = {"residual_px": [1.5, float("inf")], "unexplained_outline_m": [np.float64("nan"), 0.2],
+           "nested": {"t": (np.float32(2.0), -np.inf), "name": "cam01", "n": 3, "ok": True, "none": None}}
+    out = pl.json_safe(rep)
+    text = json.dumps(out, allow_nan=False)
+    assert json.loads(text) == {"residual_px": [1.5, None], "unexplained_outline_m": [None, 0.2],
+                                "nested": {"t": [2.0, None], "name": "cam01", "n": 3, "ok": True, "none": None}}
