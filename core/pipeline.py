@@ -652,28 +652,11 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
         images = read_images(fi)
         return images, frame_cues(images, bgs, prior=model_prior, detectors=detectors)
 
-    # While a frame is fitted: the next frame's images and cues are read on one thread
-    # (``ahead``); once its own fit is done, and while its hypotheses are tried, the next
-    # frame's silhouettes are found around the projection it would then start from, on
-    # another (``spec``), and used if that is where it starts (no hypothesis kept, no
-    # recovery), computed again otherwise.
+    # the next frame's images and cues are read on another thread while this one is fitted
+    # one BLAS thread: the fit's matrices are small, and the read-ahead needs the other core
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool, \
-            ThreadPoolExecutor(max_workers=1) as ahead, ThreadPoolExecutor(max_workers=1) as spec_pool, \
-            _closing(detectors), one_blas_thread():
-        nxt = spec = None
-
-        def speculate(pred):
-            nonlocal spec
-            if nxt is None:
-                return
-            cues_of_next = nxt
-
-            def job():
-                images, cues = cues_of_next.result()
-                priors = model_priors(skel, tracker.body, pred, cameras) if model_prior else None
-                return observe(images, cameras, bgs, pool, priors=priors, detectors=detectors, cues=cues)
-            spec = (pred, spec_pool.submit(job))
-
+            ThreadPoolExecutor(max_workers=1) as ahead, _closing(detectors), one_blas_thread():
+        nxt = None
         for n, fi in enumerate(frames):
             if cancel is not None and cancel.is_set():
                 return
@@ -683,18 +666,9 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
             else:
                 images, cues = nxt.result()
             nxt = None
-            pred = pose0 if n == 0 else tracker.predict()
-            obs = None
-            if spec is not None:
-                guess, fut = spec
-                spec = None
-                if not model_prior or _same_pose(guess, pred):
-                    obs = fut.result()
-                else:
-                    fut.cancel() or fut.exception()       # not started, or waited for: discarded
-            if obs is None:
-                priors = model_priors(skel, tracker.body, pred, cameras) if model_prior else None
-                obs = observe(images, cameras, bgs, pool, priors=priors, detectors=detectors, cues=cues)
+            priors = (model_priors(skel, tracker.body, pose0 if n == 0 else tracker.predict(), cameras)
+                      if model_prior else None)
+            obs = observe(images, cameras, bgs, pool, priors=priors, detectors=detectors, cues=cues)
             if n + 1 < len(frames):
                 nxt = ahead.submit(read, frames[n + 1])
             if n == 0:
@@ -704,17 +678,11 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
                 if w:
                     state.warnings.append(w)
             else:
-                res = tracker.track(obs, images, fitted=speculate)
+                res = tracker.track(obs, images)
             res.seconds = time.perf_counter() - t0
             J = sk.joint_positions(skel, sk.forward_kinematics(skel, res.pose), TRC_JOINTS)
             state.record(fi, res, J)
             yield state, int(fi), res, J
-
-
-def _same_pose(a, b):
-    """Exactly the same pose (the speculative silhouettes were found around it)."""
-    return (np.array_equal(a.root_R, b.root_R) and np.array_equal(a.root_t, b.root_t)
-            and np.array_equal(a.angles, b.angles))
 
 
 class _closing:

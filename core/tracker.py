@@ -228,11 +228,8 @@ class Tracker:
         self.stature = bd.stature(skel)
         self._new_collisions()
 
-    def predict(self, history=None):
-        """The next frame's starting pose from the last two poses of ``history`` (default
-        the tracked frames'): the last one, plus ``prediction_damping`` times the motion
-        between them."""
-        h = self.history if history is None else history
+    def predict(self):
+        h = self.history
         if not h:
             raise RuntimeError("tracker not initialised")
         cur = h[-1]
@@ -381,11 +378,7 @@ class Tracker:
                                 ob.sil, ob.contour_points, ob.outside_map, ob.contour_starts))
         return self.fit(new, pose, iters=iters, prior_pose=pose, points=self.coupling)
 
-    def track(self, obs, images=None, fitted=None):
-        """Fit one frame from the prediction; returns a :class:`FrameResult`.  ``fitted``:
-        optional callable, given (after the frame's own fit, before the hypotheses and the
-        recovery) the prediction the next frame would start from if that fit were kept,
-        so that its image work can begin (``core.pipeline.track_loop``)."""
+    def track(self, obs, images=None):
         pred = self.predict()
         self.coupling = None
         if self.limbs is not None and images is not None:
@@ -394,8 +387,6 @@ class Tracker:
         if self.cfg.oriented_edges and images is not None:
             pose, info2 = self.refine_oriented(obs, pose, images)
             info = {**info, "iterations": info["iterations"] + info2["iterations"]}
-        if fitted is not None:
-            fitted(self.predict(self.history + [pose]))
         res = self._result(obs, pose, info["iterations"])
         if self.cfg.limb_flips or (self.cfg.relax_dofs and self.cfg.relax_min_deg):
             res = self.try_flips(obs, res, pred)

@@ -70,32 +70,3 @@ def test_a_frame_that_cannot_be_read_comes_after_the_frames_before_it():
             # in order, this frame read, the next one at most (read on another thread)
             assert reads == list(range(len(reads))) and f + 1 <= len(reads) <= f + 2
     assert got == [0, 1] and state.frames == [0, 1] and reads == [0, 1, 2]
-
-
-def test_next_frames_silhouettes_found_during_the_hypotheses_change_nothing(monkeypatch):
-    """The next frame's features are computed once this frame's own fit is done, around the
-    projection the next frame would start from; they are used only when it does start there
-    (no hypothesis kept), else computed again: the poses are those of a loop that waits."""
-    cams, src, plates = _take()
-    _, joints = pl.load_init_joints(os.path.join(TAKE, "gt", "init_joints.json"), cams)
-    frames = range(5)
-
-    def run():
-        skel, body, pose0, _ = pl.take_start(init_joints=joints)
-        start = pl.prepare_take(cams, src, frames, skel, pose0, plates=plates, init_joints=joints)
-        tracker = Tracker(skel, body, start.config)
-        state = pl.TakeResult(skel=skel, body=body, config=start.config)
-        return [res.pose.as_vector() for _, _, res, _ in pl.track_loop(
-            tracker, state, frames, lambda f: [s.read(f) for s in src], cams, start.bgs, pose0,
-            plates=plates, init_joints=joints)]
-
-    used = []
-    same = pl._same_pose
-    monkeypatch.setattr(pl, "_same_pose", lambda a, b: used.append(same(a, b)) or used[-1])
-    ahead = run()
-    assert len(used) == 3                      # frames 2-4 had a guess (frame 1 follows the start)
-    track = Tracker.track
-    monkeypatch.setattr(Tracker, "track", lambda self, obs, images=None, fitted=None: track(self, obs, images))
-    waited = run()
-    for a, b in zip(ahead, waited):
-        np.testing.assert_array_equal(a, b)
