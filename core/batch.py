@@ -28,11 +28,10 @@ import dataclasses
 import hashlib
 import json
 import os
-import tempfile
 import tomllib
 
 from .errors import MocapInputError
-from .fileio import atomic_write_text, commit_folder, read_json  # noqa: F401 (commit_folder: used from here)
+from .fileio import atomic_write_text, commit_folder, make_temp_dir, read_json  # noqa: F401 (commit_folder: used from here)
 
 #: keys with a meaning of their own; every other key is a ``track`` switch
 TAKE_KEYS = ("name", "calib", "videos", "plates", "frames", "init", "body_model", "out", "gt", "offsets",
@@ -316,7 +315,7 @@ def work_folder(take):
     that :func:`commit_folder` is a rename)."""
     parent = os.path.dirname(take.out)
     os.makedirs(parent, exist_ok=True)
-    return tempfile.mkdtemp(prefix=f".{os.path.basename(take.out)}.batch-", dir=parent)
+    return make_temp_dir(parent, f".{os.path.basename(take.out)}.batch-")
 
 
 def stamp_report(folder, take, inputs, extra=None):

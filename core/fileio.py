@@ -1,12 +1,14 @@
 """Atomic output: write to a temporary file beside the target, then ``os.replace``.
 
 A reader never sees a half-written file, and a failure leaves any previous file intact.
+The files and folders get the permissions a plain ``open`` / ``mkdir`` would give them
+(the user's umask; an overwritten file keeps its own), not ``tempfile``'s owner-only ones:
+a studio's take folders are read by other people and machines.
 """
 import contextlib
 import json
 import os
 import shutil
-import tempfile
 import uuid
 
 from .errors import MocapInputError
@@ -23,15 +25,45 @@ def atomic_path(path):
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     base, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + base + ".", suffix=".part" + ext, dir=d)
-    os.close(fd)
+    tmp = _new_file(d, "." + base + ".", ".part" + ext)
     try:
         yield tmp
+        if os.path.exists(path):
+            shutil.copymode(path, tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.remove(tmp)
         raise
+
+
+def _new_file(d, prefix, suffix):
+    """Create an empty file of a new name in ``d`` with the umask's permissions (as
+    ``open(..., "w")`` would; ``tempfile.mkstemp`` gives 0600); returns its path."""
+    for _ in range(100):
+        p = os.path.join(d, f"{prefix}{uuid.uuid4().hex[:10]}{suffix}")
+        try:
+            fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return p
+    raise FileExistsError(f"no free temporary name in {d}")
+
+
+def make_temp_dir(parent, prefix):
+    """A new folder in ``parent`` with the umask's permissions (as ``os.mkdir`` would;
+    ``tempfile.mkdtemp`` gives 0700), for outputs put in place later by
+    :func:`commit_folder`; returns its path."""
+    os.makedirs(parent, exist_ok=True)
+    for _ in range(100):
+        p = os.path.join(parent, f"{prefix}{uuid.uuid4().hex[:10]}")
+        try:
+            os.mkdir(p, 0o777)
+        except FileExistsError:
+            continue
+        return p
+    raise FileExistsError(f"no free temporary folder name in {parent}")
 
 
 def atomic_write_text(path, text, encoding="utf-8"):

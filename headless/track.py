@@ -30,7 +30,6 @@ import dataclasses
 import os
 import shutil
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -38,7 +37,7 @@ import numpy as np
 from ..core.calib_io import load_calibration
 from ..core.confidence import CSV_FILE as CONFIDENCE_CSV
 from ..core.errors import FootageError, MocapInputError
-from ..core.fileio import commit_folder
+from ..core.fileio import commit_folder, make_temp_dir
 from ..core.pipeline import (WORK_ACTOR_PX, actor_heights_px, load_init_joints, pixel_scale, save_init_joints,
                              track_frames, working_cameras, write_take_outputs)
 from ..core.sizing import load_body_model
@@ -325,7 +324,7 @@ def run(args):
     out = os.path.abspath(args.out)
     parent = os.path.dirname(out)
     os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix=".track-", dir=parent)
+    tmp = make_temp_dir(parent, ".track-")
     try:
         t0 = time.perf_counter()
         state = None

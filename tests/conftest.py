@@ -95,7 +95,7 @@ BOTH_PYTHONS = {
     "test_calib_io.py", "test_camera.py", "test_cleanup.py", "test_collisions.py", "test_layers.py",
     "test_confidence.py", "test_cost.py", "test_evaluate.py", "test_lost_test.py", "test_features.py",
     "test_kinematics.py",
-    "test_limb_filters.py", "test_lm.py", "test_model_prior.py", "test_particles.py", "test_threads.py",
+    "test_limb_filters.py", "test_lm.py", "test_model_prior.py", "test_particles.py", "test_threads.py", "test_fileio.py",
     "test_pipeline_backgrounds.py", "test_rig_refine.py", "test_detector.py", "test_sizing.py", "test_trc.py",
     "test_triangulate.py",
     "test_video.py",
