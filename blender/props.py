@@ -143,7 +143,7 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
     use_oriented_edges: BoolProperty(
         name="Oriented Edges",
         description="Refine every frame on edges filtered along the model's contours "
-                    "(more accurate on hard takes, about 0.3 s per frame slower)",
+                    "(more accurate on hard takes, slower)",
         default=False,
     )
     use_particle_filters: BoolProperty(
@@ -155,15 +155,15 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
         name="Mirror Hypotheses",
         description="After each frame's fit, also try each arm swung the other way and each elbow "
                     "bent the other way, and keep what explains the images better "
-                    "(about 0.4 s per frame slower)",
+                    "(most of the fit's time; off is faster, and an arm seen swung the wrong way "
+                    "from front and back cameras is then kept wrong)",
         default=True,
     )
     work_actor_px: IntProperty(
         name="Working Actor Height",
         description="Footage in which a 1.75 m actor at the rig's centre looks taller than this many "
                     "pixels is tracked on frames resized so that he is this tall: faster, less "
-                    "accurate (1600x1200 kick: 1.3 s and 11.2 mm per frame at 400 px, 2.0 s and "
-                    "7.2 mm at full resolution). 0: full resolution",
+                    "accurate. 0: full resolution",
         default=WORK_ACTOR_PX, min=0, soft_min=150, soft_max=2000, subtype='PIXEL',
     )
     use_straighten: BoolProperty(

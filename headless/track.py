@@ -82,7 +82,7 @@ def add_arguments(p):
                    help="skip the visual report (report.html: the model over every camera on the first, "
                         "middle and last frames, residual and confidence plots)")
     p.add_argument("--oriented-edges", action="store_true",
-                   help="refine every frame on model-based oriented edges (more accurate, about 0.3 s/frame slower)")
+                   help="refine every frame on model-based oriented edges (more accurate, slower)")
     p.add_argument("--no-collisions", action="store_true", help="no repulsion between cones in the fit")
     p.add_argument("--no-sizing", action="store_true", help="keep the generic cone girths (no silhouette sizing)")
     p.add_argument("--particle-filters", action="store_true",
