@@ -235,7 +235,8 @@ class ChamferCost:
         self.prior_w = pm * self.cfg.w_prior
         self.subsets = None
         self._geo = None               #: (key, geometry) of the last evaluated (pose, x)
-        self._dmax = {}
+        #: per camera, the chamfer map's largest value: the distance of samples off the image
+        self._dmap_max = [float(ob.dmap.max()) if ob.dmap.size else 0.0 for ob in obs]
 
     def set_joint_targets(self, joints, weight):
         """Pull joints (dict H-Anim name -> (3,) metres) toward given positions, ``weight`` per metre."""
@@ -278,7 +279,7 @@ class ChamferCost:
 
     def _geometry(self, pose, x):
         """What the residuals need that the image-point subsets do not change: the
-        kinematics, the cones' world frames, per camera the visible rim samples, their pixels
+        kinematics, per camera the visible rim samples, their pixels
         and the model -> image / outside-silhouette terms (:class:`_CamGeometry`), and the
         collision residuals with their Jacobian (None without collisions).  Kept for the last
         ``(pose, x)``: the LM's Jacobian evaluation at an accepted step's point (after its
@@ -286,7 +287,7 @@ class ChamferCost:
         x = np.asarray(x, float)
         body = self.body
         key = (pose.root_R.tobytes(), pose.root_t.tobytes(), pose.angles.tobytes(), x.tobytes(),
-               body.a.tobytes(), body.b.tobytes(), body.k.tobytes(), body.h.tobytes(), id(self.skel))
+               body.a.tobytes(), body.b.tobytes(), body.k.tobytes(), body.h.tobytes())
         if self._geo is not None and self._geo[0] == key:
             return self._geo[1]
         cfg = self.cfg
@@ -294,7 +295,8 @@ class ChamferCost:
         R, o = body.world_frames(kin)
         N = cfg.n_samples
         cams = []
-        for ob, (rim, P, vis) in zip(self.obs, visible_rim_samples_all(R, o, body, [ob.cam for ob in self.obs], N)):
+        for ci, (ob, (rim, P, vis)) in enumerate(zip(self.obs, visible_rim_samples_all(
+                R, o, body, [ob.cam for ob in self.obs], N))):
             cam = ob.cam
             idx = np.nonzero(vis)[0]
             uv = cam.project(P[idx])
@@ -304,7 +306,7 @@ class ChamferCost:
             inside = (uv[:, 0] >= 0) & (uv[:, 0] <= Ww - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= Hh - 1)
             d, g = bilinear(ob.dmap, uv)
             # outside the image: treat as a maximal distance with no gradient
-            d = np.where(inside, d, self._dmap_max(ob))
+            d = np.where(inside, d, self._dmap_max[ci])
             g[~inside] = 0.0
             cone = idx // (2 * N)
             wm = cfg.w_model / np.sqrt(max(len(idx), 1)) * self.cone_w[cone]
@@ -322,24 +324,15 @@ class ChamferCost:
                 cg.r_outside, cg.dr_outside, cg.g_outside = wo * ro, wo * dro, go
             cams.append(cg)
         coll = self.collisions.residuals(kin, body) if self.collisions is not None else None
-        geo = (kin, R, o, cams, coll)
+        geo = (kin, cams, coll)
         self._geo = (key, geo)
         return geo
-
-    def _dmap_max(self, ob):
-        """The largest value of a camera's chamfer map (the distance given to samples off
-        the image), computed once per map."""
-        m = self._dmax.get(id(ob))
-        if m is None or m[0] is not ob.dmap:
-            m = (ob.dmap, float(ob.dmap.max()) if ob.dmap.size else 0.0)
-            self._dmax[id(ob)] = m
-        return m[1]
 
     def __call__(self, pose, x, jac=True, keep_projection=False):
         """The residuals ``ev.r`` (m,) at ``pose`` displaced by ``x`` (44,), and with ``jac``
         their Jacobian ``ev.J`` (m, 44); an :class:`Evaluation`."""
         cfg, body = self.cfg, self.body
-        kin, R, o, cams, coll = self._geometry(pose, x)
+        kin, cams, coll = self._geometry(pose, x)
         twists = kin.segment_twists(body.seg) if jac else None
         C = len(body)
         N = cfg.n_samples

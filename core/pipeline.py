@@ -661,10 +661,7 @@ def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=
             if cancel is not None and cancel.is_set():
                 return
             t0 = time.perf_counter()
-            if nxt is None:
-                images, cues = read_images(fi), None
-            else:
-                images, cues = nxt.result()
+            images, cues = read(fi) if nxt is None else nxt.result()
             nxt = None
             priors = (model_priors(skel, tracker.body, pose0 if n == 0 else tracker.predict(), cameras)
                       if model_prior else None)
