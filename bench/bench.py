@@ -3,6 +3,7 @@
     python bench/bench.py [--motions arms,walk,kick] [--cameras 4,6 | --camera-sets '1,3,5;1,2'] [--resolution 800x600]
                           [--frames 40] [--cache cache/takes] [--json out/bench.json] [--film noise,h264,all]
                           [--scene-conditions dim,hard,black,floor,bare,distractors2,...]
+    python bench/bench.py --conditions [--motions ...] [--condition-list clean,noise 12,...]
 
 For each motion a 6-camera take is rendered once (cached, cameras every 60 degrees on a
 ring), and a 4-camera take of another actor (other height and build) on a generated rig; the 4-camera rows use cameras 1, 2, 3, 5 of the same renders: any 4 of the 6 hold
@@ -178,6 +179,13 @@ def main(argv=None):
                          "hard (lighting); black, dark_grey, white, floor, wall, bare (clothes); skin1..skin6; "
                          "distractorsN, plate-distractorsN (people walking in the background: the take only, "
                          "or the plates too); several joined by '+', e.g. 'dim,hard,black,dim+black,distractors2'")
+    ap.add_argument("--conditions", action="store_true",
+                    help="the conditions table: an actor and a room the tracker was not tuned on, 4 cameras, "
+                         "each camera and scene condition alone and all together, from the frame-0 joints and "
+                         "with --init auto (renders 3 takes per motion and scene condition, about 12 min each)")
+    ap.add_argument("--condition-list", default=None, metavar="LIST",
+                    help="with --conditions: the rows, ','-separated names of CONDITION_ROWS "
+                         "(default all of them)")
     ap.add_argument("--auto", action="store_true",
                     help="--init auto on takes whose actor differs from the generic model")
     ap.add_argument("--calibrate-frame", type=int, default=None, metavar="F",
@@ -200,6 +208,8 @@ def main(argv=None):
                 ap.error(f"--scene-conditions: {e}")
     if a.ablation:
         return ablation(a)
+    if a.conditions:
+        return conditions_table(a)
     if a.auto:
         return auto(a)
     res = tuple(int(v) for v in a.resolution.lower().split("x"))
@@ -390,6 +400,109 @@ def ensure_auto_take(cache, motion, height, girth, arm_scale, leg_scale, seed, r
               actor=ActorParams(height=height, girth=girth, arm_scale=arm_scale, leg_scale=leg_scale, seed=seed),
               ring=ring)
     return d
+
+
+#: the conditions table's actor and room: 1.68 m, girth 1.1, actor seed 7 (clothes, face,
+#: skin), room, rig and Cycles seed 11; none of the tracker's settings was read off them
+CONDITION_ACTOR = dict(height=1.68, girth=1.1, seed=7)
+CONDITION_SEED = 11
+#: the scene conditions of "all together" (hard sun, dark grey clothes, two passers-by,
+#: a 1/60 s shutter) and the camera conditions (studio.film.CONDITIONS["camera"])
+CONDITION_ALL_SCENE = "hard+dark_grey+distractors2+blur"
+#: row name -> (studio scene condition, studio.film condition or None)
+CONDITION_ROWS = {
+    "clean": ("studio", None),
+    "noise 12": ("studio", "noise12"),
+    "H.264": ("studio", "h264"),
+    "exposure drift": ("studio", "drift"),
+    "flicker": ("studio", "flicker"),
+    "motion blur": ("blur", None),
+    "dim light": ("dim", None),
+    "hard light": ("hard", None),
+    "dark grey clothes": ("dark_grey", None),
+    "passers-by": ("distractors2", None),
+    "all together": (CONDITION_ALL_SCENE, "camera"),
+}
+
+
+def ensure_condition_take(cache, motion, condition, resolution=(800, 600), frames=40):
+    """``motion`` by the conditions table's actor in its room (:data:`CONDITION_ACTOR`), 4
+    generated cameras, in the studio scene ``condition`` (``studio.take.condition_keywords``),
+    rendered once into ``cache``."""
+    from markerless_mocap.studio.take import condition_keywords, condition_name
+    kw = condition_keywords(condition)
+    h, g, s = CONDITION_ACTOR["height"], CONDITION_ACTOR["girth"], CONDITION_ACTOR["seed"]
+    d = os.path.join(cache, f"{motion}_h{round(100 * h)}_g{round(100 * g)}_a{s}_room{CONDITION_SEED}_4cam_"
+                            f"{resolution[0]}x{resolution[1]}_{frames}f")
+    if kw:
+        d += "_" + condition_name(kw)
+    if os.path.isfile(os.path.join(d, "take.json")):
+        return d
+    from markerless_mocap.studio.actor import ActorParams
+    from markerless_mocap.studio.take import make_take
+    print(f"rendering {d} ...", flush=True)
+    make_take(d, motion=motion, n_cameras=4, resolution=resolution, frames=frames, seed=CONDITION_SEED,
+              actor=ActorParams(height=h, girth=g, seed=s), **kw)
+    return d
+
+
+def run_auto(take, frames=None):
+    """``take`` tracked with ``--init auto`` (no joints given) -> dict of figures."""
+    from markerless_mocap.core.autoinit import auto_track_frames
+    cams, src, plates, gt = open_take(take)
+    rng = range(src[0].frame_count if frames is None else min(frames, src[0].frame_count))
+    rep = {}
+    t0 = time.perf_counter()
+    state = None
+    for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep):
+        pass
+    wall = time.perf_counter() - t0
+    s = evaluate.summary(np.array(state.joints), gt[list(rng)], state.lost)
+    s.update(seconds_per_frame=float(np.median(state.seconds)), wall_seconds=wall, lost=state.lost,
+             confident=rep.get("auto_init", {}).get("confident"))
+    for x in src + plates:
+        x.close()
+    return s
+
+
+def conditions_table(a):
+    """The conditions table (README): for each motion, the take of an actor and a room the
+    tracker was not tuned on, clean, in each camera or scene condition alone, and in all of
+    them together; tracked from the frame-0 joints and with ``--init auto``."""
+    res = tuple(int(v) for v in a.resolution.lower().split("x"))
+    names = list(CONDITION_ROWS) if not a.condition_list else [n.strip() for n in a.condition_list.split(",")]
+    unknown = [n for n in names if n not in CONDITION_ROWS]
+    if unknown:
+        raise SystemExit(f"--condition-list: unknown row(s) {', '.join(unknown)}; choose from "
+                         f"{', '.join(CONDITION_ROWS)}")
+    rows = []
+    for motion in a.motions.split(","):
+        for name in names:
+            scene, film = CONDITION_ROWS[name]
+            take = ensure_condition_take(a.cache, motion, scene, res, a.frames)
+            if film:
+                take, _ = ensure_filmed(take, film, seed=CONDITION_SEED)
+            j = run_one(take, None)
+            au = run_auto(take)
+            rows.append(dict(motion=motion, condition=name, joints=j, auto=au))
+            print(f"{motion} {name}: from joints {j['mpjpe_mm']:.1f} mm, {len(j['lost'])} lost, "
+                  f"{len(j['folded_frames'])} folded, {j['seconds_per_frame']:.2f} s/frame; --init auto "
+                  f"{au['mpjpe_mm']:.1f} mm, {len(au['lost'])} lost, {len(au['folded_frames'])} folded", flush=True)
+    print()
+    print("| motion | condition | from joints: MPJPE (mm) | lost | folded | x clean | --init auto: MPJPE (mm) | lost "
+          "| folded | s/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    clean = {r["motion"]: r["joints"]["mpjpe_mm"] for r in rows if r["condition"] == "clean"}
+    for r in rows:
+        j, au = r["joints"], r["auto"]
+        ratio = f"{j['mpjpe_mm'] / clean[r['motion']]:.2f}" if r["motion"] in clean else "-"
+        print(f"| {r['motion']} | {r['condition']} | {j['mpjpe_mm']:.1f} | {len(j['lost'])} | "
+              f"{len(j['folded_frames'])} | {ratio} | {au['mpjpe_mm']:.1f} | {len(au['lost'])} | "
+              f"{len(au['folded_frames'])} | {j['seconds_per_frame']:.2f} |")
+    os.makedirs(os.path.dirname(a.json), exist_ok=True)
+    from markerless_mocap.core.fileio import atomic_write_text
+    atomic_write_text(a.json, json.dumps(rows, indent=1))
+    return 0
 
 
 def segment_lengths(J, names=None):

@@ -179,6 +179,8 @@ CONDITIONS = {
     "h264low": dict(bitrate=H264(0.05)),
     "all": dict(noise=Noise(6.0), drift=Drift(0.04, 0.03), flicker=Flicker(0.02), bitrate=H264(0.15),
                 plate_frames=30),
+    "camera": dict(noise=Noise(12.0), drift=Drift(0.04, 0.03), flicker=Flicker(0.02), bitrate=H264(0.15),
+                   plate_frames=30),
 }
 
 

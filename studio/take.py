@@ -149,8 +149,8 @@ def _remove_scene(scene):
 def condition_keywords(name):
     """make_take keywords of a scene condition name: "studio" (none), a lighting ("dim",
     "hard"), clothes ("black", "dark_grey", "white", "floor", "wall", "bare"), "skinN"
-    (N = 1..6), "distractorsN" / "plate-distractorsN" (N people; no N: 2), or several joined
-    by "+", e.g. "dim+black+skin6"."""
+    (N = 1..6), "distractorsN" / "plate-distractorsN" (N people; no N: 2), "blurN" (motion
+    blur of a 1/N s shutter; no N: 1/60 s), or several joined by "+", e.g. "dim+black+skin6"."""
     kw = {}
     for part in str(name).strip().lower().split("+"):
         part = part.strip().replace("-", "_")
@@ -168,6 +168,8 @@ def condition_keywords(name):
                 value = int(value) if value.is_integer() else value
             except ValueError:
                 key = None
+        elif part.startswith("blur") and (part[4:] == "" or part[4:].isdigit()) and part[4:] != "0":
+            key, value = "shutter", 1.0 / int(part[4:] or 60)
         else:
             for k in ("plate_distractors", "distractors"):
                 if part.startswith(k):
@@ -178,7 +180,7 @@ def condition_keywords(name):
         if key is None:
             raise MocapInputError(f"studio: unknown scene condition {part!r} in {name!r}: use studio, "
                                   f"{', '.join(LIGHTINGS[1:])}, {', '.join(CLOTHES)}, skin1..skin6, "
-                                  f"distractorsN, plate-distractorsN, joined by '+'")
+                                  f"distractorsN, plate-distractorsN, blurN, joined by '+'")
         if key in kw:
             raise MocapInputError(f"studio: scene condition {name!r} sets {key} twice")
         kw[key] = value
@@ -199,6 +201,9 @@ def condition_name(keywords):
     for k, label in (("distractors", "distractors"), ("plate_distractors", "plate-distractors")):
         if kw.get(k):
             parts.append(f"{label}{int(kw[k])}")
+    if kw.get("shutter"):
+        n = 1.0 / float(kw["shutter"])
+        parts.append("blur" if abs(n - 60) < 1e-6 else f"blur{n:.0f}")
     return "+".join(parts)
 
 

@@ -382,10 +382,12 @@ def test_condition_keywords_and_bad_switches():
     assert T.condition_keywords("dim+black+skin6") == {"lighting": "dim", "clothes": "black", "skin": 6}
     assert T.condition_keywords("distractors") == {"distractors": 2}
     assert T.condition_keywords("plate-distractors3+hard") == {"plate_distractors": 3, "lighting": "hard"}
-    for name in ("dim+black+skin6", "hard+bare+skin2.5+distractors1+plate-distractors2", "white"):
+    assert T.condition_keywords("blur") == {"shutter": 1 / 60} and T.condition_keywords("blur120") == {"shutter": 1 / 120}
+    for name in ("dim+black+skin6", "hard+bare+skin2.5+distractors1+plate-distractors2", "white", "hard+blur",
+                 "blur120"):
         assert T.condition_name(T.condition_keywords(name)) == name
     assert T.condition_name(T.condition_keywords("black+dim")) == "dim+black" and T.condition_name({}) == ""
-    for bad in ("foggy", "dim+hard", "skin", "skinX", "distractorsX"):
+    for bad in ("foggy", "dim+hard", "skin", "skinX", "distractorsX", "blur0", "blurX", "blur+blur30"):
         with pytest.raises(MocapInputError):
             T.condition_keywords(bad)
     for kw in ({"lighting": "night"}, {"clothes": "red"}, {"skin": 7}, {"distractors": -1}, {"distractors": 9}):
