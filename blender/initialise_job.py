@@ -42,9 +42,9 @@ from ..core.pipeline import load_init_joints
 from ..core.tracker import fit_pose_to_joints
 from . import body_io
 from . import joint_markers
-from .jobs import Job
+from .jobs import Job, JobOperator, job_scene, poll_job_free
 from .rig_io import rig_objects
-from .take_inputs import TakeInputs, fit_frame, full_resolution_images, read_inputs
+from .take_inputs import TakeInputs, fit_frame, full_resolution_images, read_inputs, track_ready
 
 SOURCES = (
     ('ARMATURE', "Armature Pose", "The armature as posed on the current frame"),
@@ -157,6 +157,65 @@ def apply_initialise(scene, inp, pose, info):
     body_io.store_init_joints(obj, info.get("joints", inp.joints))
     scene.mocap.initialised = True
     return obj
+
+
+class InitialiseOperator(JobOperator):
+    """What Initialise Pose and Detect Start Pose share (a mixin before bpy.types.Operator):
+    the poll (a rig, footage and a body; no job running), a dialog for the options, the job
+    (:func:`initialise_job` with :meth:`job_arguments`), and its end: stopped or failed
+    reported, else the pose keyed (:func:`apply_initialise_job`) and :meth:`job_applied`
+    reports it.  ``job_what`` names the step in messages."""
+
+    job_what = "Initialise"
+
+    @classmethod
+    def poll(cls, context):
+        return poll_job_free(cls, context, track_ready, allow=("Initialise the body pose first",))
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def job_arguments(self):
+        """:func:`initialise_job` keywords after ``scene`` and ``obj``."""
+        raise NotImplementedError
+
+    def job_applied(self, scene, obj, info, job):
+        """Report the keyed pose (and write what the operator writes); returns the result."""
+        raise NotImplementedError
+
+    def execute(self, context):
+        scene = context.scene
+
+        def make():
+            if context.mode not in ('OBJECT', 'POSE'):
+                bpy.ops.object.mode_set(mode='OBJECT')
+            return initialise_job(scene, scene.mocap.body_object, label=self.bl_label, **self.job_arguments())
+        return self.start_job(context, make)
+
+    def job_done(self, context, job):
+        bad = self.job_ended_badly(job, self.job_what)
+        if bad:
+            return bad
+        try:
+            scene, obj, info = apply_initialise_job(context, job, self.job_what)
+            return self.job_applied(scene, obj, info, job)
+        except (MocapInputError, OSError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+
+
+def apply_initialise_job(context, job, what):
+    """The part of ``job_done`` that Initialise Pose and Detect Start Pose share (main
+    thread): object or pose mode, the scene ``job`` was read from, its pose keyed
+    (:func:`apply_initialise`).  Returns ``(scene, body object, info)``; raises
+    MocapInputError when the scene or the body was deleted meanwhile."""
+    scene = job_scene(job, context)
+    pose, info = job.result
+    if context.mode not in ('OBJECT', 'POSE'):         # the artist may have left it meanwhile
+        bpy.ops.object.mode_set(mode='OBJECT')
+    if scene is None:
+        raise MocapInputError(f"{what.lower()}: scene {job.scene_name!r} was deleted")
+    return scene, apply_initialise(scene, job.inputs, pose, info), info
 
 
 def initialise(scene, obj, source='ARMATURE', filepath="", fit_images=True, config=None):

@@ -61,6 +61,26 @@ def busy_message():
     return None if job is None else f"{job.label} is running"
 
 
+def poll_job_free(cls, context, ready=None, allow=(), need_settings=False):
+    """The poll shared by the operators that must wait for a running job: False, with the
+    reason as the poll message, while a job runs, when ``need_settings`` and the scene has
+    no add-on settings, or when ``ready(scene) -> (ok, why)`` says not ok for a reason
+    other than those in ``allow``."""
+    busy = busy_message()
+    if busy:
+        cls.poll_message_set(busy)
+        return False
+    if need_settings and getattr(context.scene, "mocap", None) is None:
+        cls.poll_message_set("Add-on settings missing")
+        return False
+    if ready is not None:
+        ok, why = ready(context.scene)
+        if not ok and why not in allow:
+            cls.poll_message_set(why)
+            return False
+    return True
+
+
 class Cancelled(BaseException):
     """Raised by :meth:`Job.step` in a cancelled job's work.  A BaseException (like
     KeyboardInterrupt), so an ``except Exception`` in the code it passes through does not
@@ -323,6 +343,28 @@ class JobOperator:
         _status(context, job.status_text())
         tag_redraw(context)
         return {'RUNNING_MODAL'}
+
+    def start_job(self, context, make):
+        """``execute``'s usual body: ``make()`` builds the job (a MocapInputError is reported
+        on the operator and cancels), then :meth:`run_job`."""
+        try:
+            job = make()
+        except MocapInputError as e:      # FootageError is one
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        return self.run_job(context, job)
+
+    def job_ended_badly(self, job, what, stopped=None):
+        """``job_done``'s usual start: a cancelled job reported as stopped (``stopped``: the
+        message, default "<what> stopped: nothing changed"), a failed one by
+        :func:`report_job_error`; returns ``{'CANCELLED'}`` then, else None."""
+        if job.cancelled:
+            self.report({'INFO'}, stopped or f"{what} stopped: nothing changed")
+            return {'CANCELLED'}
+        if job.error is not None:
+            report_job_error(self, job, what)
+            return {'CANCELLED'}
+        return None
 
     def job_update(self, context, job):
         """Each tick that brought news (main thread): e.g. counters the panel shows."""

@@ -9,7 +9,7 @@ exported rig) to be the refined ones.  Refused when a camera was moved since the
 import bpy
 
 from ..blender import rig_check
-from ..blender.jobs import busy_message
+from ..blender.jobs import poll_job_free
 from ..core.errors import MocapInputError
 
 
@@ -23,9 +23,7 @@ class MOCAP_OT_apply_refined_rig(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        busy = busy_message()
-        if busy:
-            cls.poll_message_set(busy)
+        if not poll_job_free(cls, context):
             return False
         rec = rig_check.load(context.scene)
         if not rig_check.can_apply(rec):

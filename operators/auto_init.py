@@ -12,11 +12,10 @@ import bpy
 from bpy.props import BoolProperty
 
 from ..blender.auto_start_job import apply_auto_start, auto_start_job
-from ..blender.jobs import JobOperator, busy_message, job_scene, report_job_error
+from ..blender.jobs import JobOperator, job_scene, poll_job_free
 from ..blender.op_helpers import build_in_object_mode, ensure_object_mode, replace_body_property
 from ..blender.take_inputs import footage_ready
 from ..core.autoinit import describe_start
-from ..core.errors import MocapInputError
 
 
 class MOCAP_OT_auto_initialise(JobOperator, bpy.types.Operator):
@@ -34,34 +33,18 @@ class MOCAP_OT_auto_initialise(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        busy = busy_message()
-        if busy:
-            cls.poll_message_set(busy)
-            return False
-        if getattr(context.scene, "mocap", None) is None:
-            cls.poll_message_set("Add-on settings missing")
-            return False
-        ok, why = footage_ready(context.scene)
-        if not ok:
-            cls.poll_message_set(why)
-        return ok
+        return poll_job_free(cls, context, footage_ready, need_settings=True)
 
     def execute(self, context):
-        try:
+        def make():
             ensure_object_mode(context)
-            job = auto_start_job(context.scene, replace=self.replace, use_body=self.use_body)
-        except MocapInputError as e:      # FootageError is one
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return self.run_job(context, job)
+            return auto_start_job(context.scene, replace=self.replace, use_body=self.use_body)
+        return self.start_job(context, make)
 
     def job_done(self, context, job):
-        if job.cancelled:
-            self.report({'INFO'}, "Automatic start stopped: nothing changed")
-            return {'CANCELLED'}
-        if job.error is not None:
-            report_job_error(self, job, "Automatic start")
-            return {'CANCELLED'}
+        bad = self.job_ended_badly(job, "Automatic start")
+        if bad:
+            return bad
         scene = job_scene(job, context)
         if scene is None:
             self.report({'ERROR'}, f"automatic start: scene {job.scene_name!r} was deleted")

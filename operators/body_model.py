@@ -26,7 +26,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..blender import armature
 from ..blender import body_io
-from ..blender.jobs import busy_message
+from ..blender.jobs import poll_job_free
 from ..blender.op_helpers import build_in_object_mode, replace_body_property
 from ..core import body as bd
 from ..core.errors import MocapInputError
@@ -90,9 +90,7 @@ def mark_asset(scene):
 
 
 def _poll_body(cls, context):
-    busy = busy_message()
-    if busy:
-        cls.poll_message_set(busy)
+    if not poll_job_free(cls, context):
         return False
     obj = getattr(getattr(context.scene, "mocap", None), "body_object", None)
     if not body_io.is_body(obj):
@@ -144,14 +142,7 @@ class MOCAP_OT_load_body_model(bpy.types.Operator, ImportHelper):
 
     @classmethod
     def poll(cls, context):
-        if getattr(context.scene, "mocap", None) is None:
-            cls.poll_message_set("Add-on settings missing")
-            return False
-        busy = busy_message()
-        if busy:
-            cls.poll_message_set(busy)
-            return False
-        return True
+        return poll_job_free(cls, context, need_settings=True)
 
     def execute(self, context):
         obj, kept = build_in_object_mode(self, context, lambda: load_model_file(

@@ -17,22 +17,19 @@ import os
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
-from ..blender.initialise_job import apply_initialise, initialise_job
-from ..blender.jobs import JobOperator, busy_message, job_scene, report_job_error
-from ..blender.op_helpers import ensure_object_mode
-from ..blender.take_inputs import track_ready
+from ..blender.initialise_job import InitialiseOperator
 from ..core import detector
-from ..core.errors import MocapInputError
 from ..core.pipeline import save_init_joints
 
 
-class MOCAP_OT_detect_start(JobOperator, bpy.types.Operator):
+class MOCAP_OT_detect_start(InitialiseOperator, bpy.types.Operator):
     """Pose the body on the current frame from the learned person detector's joints in every
     camera, triangulated, then fitted to the images"""
 
     bl_idname = "mocap.detect_start"
     bl_label = "Detect Start Pose"
     bl_options = {'REGISTER', 'UNDO'}
+    job_what = "Detect start pose"
 
     fit_images: BoolProperty(name="Fit to Images", default=True,
                              description="Refine the pose on the frame's images (hierarchical fit)")
@@ -42,55 +39,20 @@ class MOCAP_OT_detect_start(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        busy = busy_message()
-        if busy:
-            cls.poll_message_set(busy)
-            return False
         if not detector.available():
             cls.poll_message_set(detector.unavailable_reason())
             return False
-        ok, why = track_ready(context.scene)
-        if not ok and why != "Initialise the body pose first":
-            cls.poll_message_set(why)
-            return False
-        return True
+        return super().poll(context)
 
-    def invoke(self, context, event):
-        return context.window_manager.invoke_props_dialog(self)
+    def job_arguments(self):
+        return dict(source='DETECT', fit_images=self.fit_images)
 
-    def execute(self, context):
-        scene = context.scene
-        try:
-            ensure_object_mode(context, ('OBJECT', 'POSE'))
-            job = initialise_job(scene, scene.mocap.body_object, 'DETECT', fit_images=self.fit_images,
-                                 label="Detect Start Pose")
-        except MocapInputError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        return self.run_job(context, job)
-
-    def job_done(self, context, job):
-        if job.cancelled:
-            self.report({'INFO'}, "Detect start pose stopped: nothing changed")
-            return {'CANCELLED'}
-        if job.error is not None:
-            report_job_error(self, job, "Detect start pose")
-            return {'CANCELLED'}
-        scene = job_scene(job, context)
-        pose, info = job.result
-        try:
-            ensure_object_mode(context, ('OBJECT', 'POSE'))
-            if scene is None:
-                raise MocapInputError(f"detect start pose: scene {job.scene_name!r} was deleted")
-            obj = apply_initialise(scene, job.inputs, pose, info)
-            saved = ""
-            if self.filepath:
-                path = os.path.abspath(bpy.path.abspath(self.filepath))
-                save_init_joints(path, job.inputs.frame - scene.frame_start, info["joints"])
-                saved = f"; joints written to {path}"
-        except (MocapInputError, OSError) as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
+    def job_applied(self, scene, obj, info, job):
+        saved = ""
+        if self.filepath:
+            path = os.path.abspath(bpy.path.abspath(self.filepath))
+            save_init_joints(path, job.inputs.frame - scene.frame_start, info["joints"])
+            saved = f"; joints written to {path}"
         for line in detector.describe_start(info["detector"]):
             self.report({'INFO'}, f"Detector on frame {job.inputs.frame}: {line}")
         msg = (f"Started {obj.name} on frame {job.inputs.frame} from the detector "

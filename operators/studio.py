@@ -14,7 +14,7 @@ import os
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..blender.jobs import JobOperator, StepJob, busy_message, report_job_error
+from ..blender.jobs import JobOperator, StepJob, poll_job_free
 from ..core.errors import MocapInputError
 
 _MOTIONS = (("arms", "Arms", "arm raises, a wave, an arm brushing the torso"),
@@ -52,11 +52,7 @@ class MOCAP_OT_rehearse(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        busy = busy_message()
-        if busy:
-            cls.poll_message_set(busy)
-            return False
-        return True
+        return poll_job_free(cls, context)
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -82,13 +78,10 @@ class MOCAP_OT_rehearse(JobOperator, bpy.types.Operator):
         return self.run_job(context, job)
 
     def job_done(self, context, job):
-        if job.cancelled:
-            self.report({"INFO"}, f"Rehearse stopped: the studio scene and the files written to {job.out_dir} "
-                                  f"were removed")
-            return {"CANCELLED"}
-        if job.error is not None:
-            report_job_error(self, job, "Rehearse")
-            return {"CANCELLED"}
+        bad = self.job_ended_badly(job, "Rehearse", stopped=f"Rehearse stopped: the studio scene and the files "
+                                                           f"written to {job.out_dir} were removed")
+        if bad:
+            return bad
         s = job.result
         self.report({"INFO"}, f"take written to {s['out_dir']} ({len(s['cameras'])} cameras, "
                               f"{s['frames']} frames, {s['seconds']['total']:.0f} s)")

@@ -14,7 +14,7 @@ import bpy
 from bpy.props import BoolProperty, IntProperty
 
 from ..blender import rig_check
-from ..blender.jobs import JobOperator, busy_message, job_scene
+from ..blender.jobs import JobOperator, job_scene, poll_job_free
 from ..blender.take_inputs import track_ready
 from ..blender.track_job import finish_job, make_job
 from ..core.errors import MocapInputError
@@ -38,14 +38,7 @@ class MOCAP_OT_track(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        busy = busy_message()
-        if busy:
-            cls.poll_message_set(busy)
-            return False
-        ok, why = track_ready(context.scene)
-        if not ok:
-            cls.poll_message_set(why)
-        return ok
+        return poll_job_free(cls, context, track_ready)
 
     def execute(self, context):
         a, b = (self.frame_start, self.frame_end) if self.use_custom_range else (None, None)

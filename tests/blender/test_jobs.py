@@ -82,8 +82,12 @@ def modal_operator(cls, **props):
     its properties, whose jobs run modal (the timer ticked by hand); ``op.reports`` collects
     its reports."""
     from markerless_mocap.blender.jobs import JobOperator
-    ns = {k: v for k, v in vars(cls).items()
-          if callable(v) and not k.startswith("__") and not isinstance(v, (classmethod, staticmethod))}
+    ns = {}
+    for klass in reversed([k for k in cls.__mro__ if k.__module__ not in ("bpy_types", "builtins")
+                           and not k.__module__.startswith("bpy")]):    # the mixins' methods too
+        ns.update({k: v for k, v in vars(klass).items()
+                   if (callable(v) or k in ("bl_label", "job_what")) and not k.startswith("__")
+                   and not isinstance(v, (classmethod, staticmethod))})
     ns["job_cancel_events"] = cls.job_cancel_events
     ns["job_blocking"] = lambda self, context: False
     ns["report"] = lambda self, kind, msg: self.reports.append((set(kind), msg))
