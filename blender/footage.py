@@ -154,6 +154,17 @@ def set_scene_timing(scene, fps, frame_count):
     scene.frame_end = scene.frame_start + max(1, int(frame_count)) - 1
 
 
+def studio_plate(footage_path):
+    """The studio layout's plate of ``footage_path``: ``<take>/plates/<same file name>`` next
+    to ``<take>/videos/<file>`` when it exists, else None."""
+    folder = os.path.dirname(footage_path)
+    if os.path.basename(folder) == "videos":
+        cand = os.path.join(os.path.dirname(folder), "plates", os.path.basename(footage_path))
+        if os.path.exists(cand):
+            return cand
+    return None
+
+
 def camera_name(obj):
     """The rig camera name of a camera object (``mocap_name`` on its data, else the
     object name: Blender may have suffixed the object name, e.g. ``cam01.001``)."""
@@ -182,6 +193,8 @@ def bind_footage(scene, cam_objects, mapping, sources, offsets=None, alpha=1.0, 
             settings.frame_offset = int(offsets[name])
         settings.footage_path = path
         settings.footage_frames = int(src.frame_count)
+        if not settings.plate_path:          # the studio layout's plate, shown in the panel
+            settings.plate_path = studio_plate(path) or ""
         clip.frame_start = scene.frame_start
         clip.frame_offset = settings.frame_offset
         set_background_clip(obj, clip, alpha)

@@ -81,6 +81,14 @@ class MocapObjectSettings(bpy.types.PropertyGroup):
         default=0,
         update=_update_frame_offset,
     )
+    plate_path: StringProperty(
+        name="Plate",
+        description="Empty-room plate of this camera: a video or image-sequence folder of the room "
+                    "without the actor, from the same camera and exposure (empty: <take>/plates/<same "
+                    "file name> when the footage is in <take>/videos/, else none)",
+        subtype='FILE_PATH',
+        default="",
+    )
     footage_frames: IntProperty(
         name="Footage Frames",
         description="Number of frames in the bound footage (0 when unknown)",
@@ -178,6 +186,33 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
         description="After 3 frames in a row flagged lost, find the actor again from the visual hull "
                     "and refit, so the take continues instead of drifting",
         default=True,
+    )
+    use_plates: BoolProperty(
+        name="Use Plates",
+        description="Tell the actor from the room by the cameras' empty-room plates. Off, or for a "
+                    "camera without a plate: the room is learnt from the take itself (frames read "
+                    "across the whole take before the first frame is tracked; an actor who never "
+                    "leaves his spot stays in it) and the person segmenter, when it can run, finds "
+                    "the actor",
+        default=True,
+    )
+    use_model_prior: BoolProperty(
+        name="Model Prior",
+        description="Cut each frame's silhouettes around the body model's outline at its predicted "
+                    "pose (grabCut), the plate's or segmenter's clear answers as sure labels: holds "
+                    "noisy cameras, dark clothes and shadows; off: the background model alone",
+        default=True,
+    )
+    segmenter: EnumProperty(
+        name="Person Segmenter",
+        description="A learned person segmenter's mask as the silhouettes' foreground probability "
+                    "(mediapipe, Python 3.11 Blenders)",
+        items=(
+            ('auto', "Auto", "Where a camera has no plate, when the segmenter can run"),
+            ('on', "On", "Every camera (Track refuses to start where it cannot run)"),
+            ('off', "Off", "Never: the plate, or the background learnt from the take"),
+        ),
+        default='auto',
     )
     refine_rig: EnumProperty(
         name="Refine Rig",

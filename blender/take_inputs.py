@@ -36,21 +36,16 @@ from .rig_io import rig_objects
 
 
 def plate_path(cam_obj, footage_path):
-    """Empty-room plate of a camera: the object's custom property ``mocap_plate_path`` when
-    set, else the studio layout ``<take>/plates/<same file name>`` next to
-    ``<take>/videos/<file>``; None when there is none (background learnt from the footage)."""
-    p = cam_obj.get("mocap_plate_path")
+    """Empty-room plate of a camera: its Plate field (``obj.mocap.plate_path``), else the
+    object's custom property ``mocap_plate_path`` (older scenes), else the studio layout
+    (``blender.footage.studio_plate``); None when there is none (background learnt from the footage)."""
+    p = getattr(getattr(cam_obj, "mocap", None), "plate_path", "") or cam_obj.get("mocap_plate_path")
     if p:
         p = bpy.path.abspath(str(p))
         if not os.path.exists(p):
             raise FootageError(f"plate {p!r} of camera {bfootage.camera_name(cam_obj)} does not exist")
         return p
-    folder = os.path.dirname(footage_path)
-    if os.path.basename(folder) == "videos":
-        cand = os.path.join(os.path.dirname(folder), "plates", os.path.basename(footage_path))
-        if os.path.isfile(cand):
-            return cand
-    return None
+    return bfootage.studio_plate(footage_path)
 
 
 @dataclass
@@ -139,7 +134,7 @@ def read_inputs(scene):
         paths.append(p)
         offsets.append(int(obj.mocap.frame_offset))
         counts.append(int(obj.mocap.footage_frames) or int(scene.mocap.footage_frames))
-        plates.append(plate_path(obj, p))
+        plates.append(plate_path(obj, p) if scene.mocap.use_plates else None)
     return TakeInputs(cams, paths, offsets, counts, plates, int(scene.frame_start),
                       int(scene.mocap.work_actor_px))
 

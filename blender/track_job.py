@@ -188,6 +188,7 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
     joints = body_io.read_init_joints(obj) if frames[0] == int(obj.get("mocap_init_frame", frames[0])) else None
     return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config,
                     init_joints=joints, refine_rig=str(scene.mocap.refine_rig), check_lengths=keep,
+                    model_prior=bool(scene.mocap.use_model_prior), segmenter=str(scene.mocap.segmenter),
                     scene_name=scene.name, scene_uid=scene_key(scene)[1])
 
 

@@ -211,6 +211,10 @@ class MOCAP_PT_footage(_MocapStepPanel, bpy.types.Panel):
                 row = col.row(align=True)
                 row.label(text=bfootage.camera_name(o), icon='CAMERA_DATA')
                 row.prop(o.mocap, "frame_offset", text="Offset")
+                col.prop(o.mocap, "plate_path", text="Plate")
+            m = _settings(scene)
+            if m is not None:
+                layout.prop(m, "use_plates")
 
 
 class MOCAP_PT_body(_MocapStepPanel, bpy.types.Panel):
@@ -271,6 +275,9 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
             layout.prop(m, "frame_range_source")
             layout.prop(m, "work_actor_px")
             layout.prop(m, "refine_rig")
+            col = layout.column(heading="Silhouettes", align=True)
+            col.prop(m, "use_model_prior")
+            col.prop(m, "segmenter", text="Segmenter")
             lines = rig_check.summary_lines(scene)
             if lines:
                 col = layout.column(align=True)

@@ -320,3 +320,34 @@ def test_panels_draw_populated_scene(rig, addon, tmp_path):
     assert panels.operator_class_name("mocap.import_rig") == "MOCAP_OT_import_rig"
     assert panels.operator_available("mocap.import_rig")
     assert not panels.operator_available("mocap.no_such_operator")
+
+
+def test_plates_in_the_ui(rig, addon, tmp_path):
+    """Import Footage fills each camera's Plate field from the studio layout; the field is what
+    Track reads, Use Plates off reads none, a missing plate names its camera; the Footage and
+    Track panels draw the plate fields and the silhouette switches, and Track's job carries them."""
+    from markerless_mocap.blender.rig_io import rig_objects
+    from markerless_mocap.blender.take_inputs import read_inputs
+    take = tmp_path / "take"
+    (take / "videos").mkdir(parents=True)
+    (take / "plates").mkdir()
+    for n in ("camA", "camB"):
+        _write_mp4(take / "videos" / f"{n}.mp4", 5)
+    _write_mp4(take / "plates" / "camA.mp4", 3)          # camB has no plate
+    assert bpy.ops.mocap.import_footage(directory=str(take / "videos")) == {'FINISHED'}
+    a, b = rig_objects(rig)
+    assert a.mocap.plate_path == str(take / "plates" / "camA.mp4") and b.mocap.plate_path == ""
+    assert read_inputs(rig).plates == [str(take / "plates" / "camA.mp4"), None]
+    other = _write_mp4(tmp_path / "other_plate.mp4", 3)
+    b.mocap.plate_path = other
+    assert read_inputs(rig).plates[1] == other
+    rig.mocap.use_plates = False
+    assert read_inputs(rig).plates == [None, None]
+    rig.mocap.use_plates = True
+    b.mocap.plate_path = str(tmp_path / "gone.mp4")
+    with pytest.raises(FootageError, match="camB"):
+        read_inputs(rig)
+    log = _draw_all(addon, rig)
+    props = [t for k, t in log if k == "prop"]
+    assert props.count("plate_path") == 2 and "use_plates" in props
+    assert "use_model_prior" in props and "segmenter" in props
