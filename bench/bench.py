@@ -446,23 +446,36 @@ def ensure_condition_take(cache, motion, condition, resolution=(800, 600), frame
     return d
 
 
-def run_auto(take, frames=None):
-    """``take`` tracked with ``--init auto`` (no joints given) -> dict of figures."""
+def run_auto(take, frames=None, detector_start=True):
+    """``take`` tracked with ``--init auto`` (no joints given; ``detector_start``: as
+    auto_track_frames') -> dict of figures, or {"refused": why} when it cannot start."""
     from markerless_mocap.core.autoinit import auto_track_frames
+    from markerless_mocap.core.errors import MocapInputError
     cams, src, plates, gt = open_take(take)
     rng = range(src[0].frame_count if frames is None else min(frames, src[0].frame_count))
     rep = {}
     t0 = time.perf_counter()
     state = None
-    for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep):
-        pass
+    try:
+        for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep, detector_start=detector_start):
+            pass
+    except MocapInputError as e:
+        return {"refused": str(e)}
+    finally:
+        for x in src + plates:
+            x.close()
     wall = time.perf_counter() - t0
     s = evaluate.summary(np.array(state.joints), gt[list(rng)], state.lost)
     s.update(seconds_per_frame=float(np.median(state.seconds)), wall_seconds=wall, lost=state.lost,
-             confident=rep.get("auto_init", {}).get("confident"))
-    for x in src + plates:
-        x.close()
+             confident=rep.get("auto_init", {}).get("confident"), start=rep.get("auto_init", {}).get("start", "silhouettes"))
     return s
+
+
+def _auto_text(au):
+    if "refused" in au:
+        return f"refused: {au['refused']}"
+    return (f"{au['mpjpe_mm']:.1f} mm ({au['start']} start), {len(au['lost'])} lost, "
+            f"{len(au['folded_frames'])} folded")
 
 
 def conditions_table(a):
@@ -487,7 +500,7 @@ def conditions_table(a):
             rows.append(dict(motion=motion, condition=name, joints=j, auto=au))
             print(f"{motion} {name}: from joints {j['mpjpe_mm']:.1f} mm, {len(j['lost'])} lost, "
                   f"{len(j['folded_frames'])} folded, {j['seconds_per_frame']:.2f} s/frame; --init auto "
-                  f"{au['mpjpe_mm']:.1f} mm, {len(au['lost'])} lost, {len(au['folded_frames'])} folded", flush=True)
+                  f"{_auto_text(au)}", flush=True)
     print()
     print("| motion | condition | from joints: MPJPE (mm) | lost | folded | x clean | --init auto: MPJPE (mm) | lost "
           "| folded | s/frame |")
@@ -496,9 +509,11 @@ def conditions_table(a):
     for r in rows:
         j, au = r["joints"], r["auto"]
         ratio = f"{j['mpjpe_mm'] / clean[r['motion']]:.2f}" if r["motion"] in clean else "-"
+        auto_cells = ("refused | - | -" if "refused" in au else
+                      f"{au['mpjpe_mm']:.1f}{' (detector start)' if au['start'] == 'detector' else ''} | "
+                      f"{len(au['lost'])} | {len(au['folded_frames'])}")
         print(f"| {r['motion']} | {r['condition']} | {j['mpjpe_mm']:.1f} | {len(j['lost'])} | "
-              f"{len(j['folded_frames'])} | {ratio} | {au['mpjpe_mm']:.1f} | {len(au['lost'])} | "
-              f"{len(au['folded_frames'])} | {j['seconds_per_frame']:.2f} |")
+              f"{len(j['folded_frames'])} | {ratio} | {auto_cells} | {j['seconds_per_frame']:.2f} |")
     os.makedirs(os.path.dirname(a.json), exist_ok=True)
     from markerless_mocap.core.fileio import atomic_write_text
     atomic_write_text(a.json, json.dumps(rows, indent=1))

@@ -79,7 +79,10 @@ def compute_auto_start(inp, progress=None):
                                                    config=inp.config, actor_model=inp.actor,
                                                    progress=lambda f, m: progress(0.25 + 0.75 * f, m))
     except MocapInputError as e:
-        raise MocapInputError(f"frame {inp.frame}: {e}") from e
+        from ..core import detector
+        hint = ("; an actor who is not in an A- or T-pose can be started by Build Body, then Detect Start "
+                "Pose (the person detector, any standing pose)" if detector.available() else "")
+        raise MocapInputError(f"frame {inp.frame}: {e}{hint}") from e
     report.pop("alternative", None)
     return skel, body, pose, report
 

@@ -354,6 +354,12 @@ def describe_start(rep):
     operator's report and the command line.  ``rep`` is :func:`auto_initialise`'s report
     (or ``report["auto_init"]`` of :func:`auto_track_frames`, with its facing check).
     Returns (text, confident)."""
+    if rep.get("start") == "detector":
+        from .detector import describe_start as describe_detector
+        text = ("started from the person detector's joints (the silhouettes gave no start: "
+                f"{rep['silhouette_start_refused']}); " + "; ".join(describe_detector(rep["detector"]))
+                + "; segment lengths from its joints (not measured: give a body model); check the first pose")
+        return text, False
     text = (f"{rep['hull_height_m']:.2f} m tall, facing {rep['yaw_deg']:.0f} deg, "
             f"{100 * rep['coverage']:.0f}% of the outline explained, residual {rep['residual_px']:.1f} px")
     fc = rep.get("facing_check")
@@ -394,10 +400,26 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
     return poses
 
 
+def _detector_start(cameras, images, frame, refused):
+    """The start of :func:`auto_track_frames` when the silhouettes gave none (``refused``:
+    why): the detector's joints on ``frame``'s ``images`` -> (joints, report); raises
+    MocapInputError with both reasons when the detector cannot run or finds no one."""
+    from . import detector
+    if not detector.available():
+        raise MocapInputError(f"{refused} (the person detector, which starts from any standing pose, "
+                              f"cannot run here: {detector.unavailable_reason()})")
+    try:
+        joints, det = detector.detect_start(cameras, images, frame)
+    except MocapInputError as e:
+        raise MocapInputError(f"{refused}; the person detector gave no start either: {e}") from e
+    return joints, {"start": "detector", "silhouette_start_refused": refused, "detector": det,
+                    "confident": None}
+
+
 def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
                       refine_frames=16, keep_frames=4, refine_lengths=False, length_prior=0.3,
                       work_actor_px=None, actor_model=None, model_prior=True, segmenter="auto",
-                      refine_rig="off"):
+                      refine_rig="off", detector_start=True):
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
     The first ``refine_frames`` frames are tracked once with the single-frame model, from
@@ -416,6 +438,12 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
     for the start (the first ``refine_frames`` frames' silhouettes) and for the take.
     ``refine_rig``: the rig checked (and refined) on the start's pose before the take is
     tracked (``core.pipeline.check_rig``; the start itself was found on the rig as given).
+    ``detector_start``: when the silhouettes alone give no start (the actor is not in an A-
+    or T-pose, or not clearly seen) and the person detector can run, the start is the
+    detector's joints on the first frame, triangulated (``core.detector.detect_start``, as
+    ``--init detect``), the take then tracked from them; ``report["auto_init"]`` then says
+    ``"start": "detector"`` and why the silhouettes' start was refused.  False (or no
+    detector): refused with the silhouettes' reason.
     """
     work_actor_px = WORK_ACTOR_PX if work_actor_px is None else work_actor_px
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
@@ -438,69 +466,83 @@ def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=No
 
         t0 = time.perf_counter()
         images, obs = load(frames[0])
+        start_joints = None
         try:
             skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg,
                                                      actor_model=actor_model)
         except MocapInputError as e:
             hint = f"; {NO_PLATE_HINT}" if learnt_from_take(plates) else ""
-            raise MocapInputError(f"frame {frames[0]}: {e}{hint}") from e
-        alt = rep.pop("alternative", None)
-        K = min(refine_frames, len(frames))
-        starts = [pose0] + ([alt] if (alt is not None and K >= 3) else [])
-        trackers = []
-        for p in starts:
-            t = Tracker(skel, body.copy(), cfg)
-            t.history = [p]
-            trackers.append(t)
-        if K >= 3:
-            # track the first K frames from each facing hypothesis in lockstep: a flipped model
-            # must bend joints backwards to follow asymmetric motion and falls behind
-            sel = sorted(set(np.linspace(0, K - 1, min(keep_frames, K)).round().astype(int).tolist()))
-            kept_obs, kept_img = [obs], [images]
-            kept_pose = [[p] for p in starts]
-            scores = [[score_fit(t, obs, p)[0]] for t, p in zip(trackers, starts)]
-            for n in range(1, K):
-                ims, ob = load(frames[n])
-                for h, t in enumerate(trackers):
-                    res = t.track(ob, ims)
-                    # a model facing the wrong way follows the silhouettes only by bending
-                    # joints past their limits: that costs it (radians beyond the soft bounds)
-                    scores[h].append(res.coverage + res.near_fraction - joint_limit_excess(res.pose))
+            refused = f"frame {frames[0]}: {e}{hint}"
+            if not detector_start:
+                raise MocapInputError(refused) from e
+            start_joints, rep = _detector_start(cameras, images, frames[0], refused)
+            if report is not None:
+                report["auto_init"] = rep
+            rep["seconds_with_refinement"] = time.perf_counter() - t0
+        if start_joints is None:
+            alt = rep.pop("alternative", None)
+            K = min(refine_frames, len(frames))
+            starts = [pose0] + ([alt] if (alt is not None and K >= 3) else [])
+            trackers = []
+            for p in starts:
+                t = Tracker(skel, body.copy(), cfg)
+                t.history = [p]
+                trackers.append(t)
+            if K >= 3:
+                # track the first K frames from each facing hypothesis in lockstep: a flipped model
+                # must bend joints backwards to follow asymmetric motion and falls behind
+                sel = sorted(set(np.linspace(0, K - 1, min(keep_frames, K)).round().astype(int).tolist()))
+                kept_obs, kept_img = [obs], [images]
+                kept_pose = [[p] for p in starts]
+                scores = [[score_fit(t, obs, p)[0]] for t, p in zip(trackers, starts)]
+                for n in range(1, K):
+                    ims, ob = load(frames[n])
+                    for h, t in enumerate(trackers):
+                        res = t.track(ob, ims)
+                        # a model facing the wrong way follows the silhouettes only by bending
+                        # joints past their limits: that costs it (radians beyond the soft bounds)
+                        scores[h].append(res.coverage + res.near_fraction - joint_limit_excess(res.pose))
+                        if n in sel:
+                            kept_pose[h].append(res.pose)
                     if n in sel:
-                        kept_pose[h].append(res.pose)
-                if n in sel:
-                    kept_obs.append(ob)
-                    kept_img.append(ims)
-            means = [float(np.mean(sc)) for sc in scores]
-            h = int(np.argmax(means))
-            rep["facing_check"] = {"mean_scores": means, "chosen": "best" if h == 0 else "alternative",
-                                   "frames": K}
-            if h == 1:
-                rep["yaw_deg"] = float(np.degrees(heading(alt)))
-            tracker = trackers[h]
-            if actor_model is None:
-                poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=refine_lengths,
-                                     prior=length_prior)
-                pose0 = poses[0]
-                rep["refined_over_frames"] = [int(frames[i]) for i in sel]
+                        kept_obs.append(ob)
+                        kept_img.append(ims)
+                means = [float(np.mean(sc)) for sc in scores]
+                h = int(np.argmax(means))
+                rep["facing_check"] = {"mean_scores": means, "chosen": "best" if h == 0 else "alternative",
+                                       "frames": K}
+                if h == 1:
+                    rep["yaw_deg"] = float(np.degrees(heading(alt)))
+                tracker = trackers[h]
+                if actor_model is None:
+                    poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=refine_lengths,
+                                         prior=length_prior)
+                    pose0 = poses[0]
+                    rep["refined_over_frames"] = [int(frames[i]) for i in sel]
+                else:
+                    pose0 = kept_pose[h][0]
+                del kept_obs, kept_img
             else:
-                pose0 = kept_pose[h][0]
-            del kept_obs, kept_img
-        else:
-            tracker = trackers[0]
-        skel, body = tracker.skel, tracker.body
-        if report is not None:
-            report["auto_init"] = rep
-        rep["seconds_with_refinement"] = time.perf_counter() - t0
+                tracker = trackers[0]
+            skel, body = tracker.skel, tracker.body
+            if report is not None:
+                report["auto_init"] = rep
+            rep["seconds_with_refinement"] = time.perf_counter() - t0
     # track the take from its first frame with the refined, frozen model (the first frame
     # is re-fitted hierarchically from the auto-initialised pose); cameras, footage and
     # backgrounds are already at the working resolution: scaling them again would round
     # a camera's size by a pixel away from its background model
     init_seconds = rep["seconds_with_refinement"]
-    for n, (state, fi, res, J) in enumerate(track_frames(cameras, sources, frames, plates=plates, model=model,
-                                                         config=cfg, skel=skel, body=body, pose0=pose0,
-                                                         bgs=bgs, work_actor_px=0, model_prior=model_prior,
-                                                         segmenter=segmenter, refine_rig=refine_rig)):
+    if start_joints is not None:      # the detector's start: fitted to its joints, sized from them
+        skel, body = actor_model if actor_model is not None else (None, None)
+        tracked = track_frames(cameras, sources, frames, start_joints, plates=plates, model=model, config=cfg,
+                               skel=skel, body=body, bgs=bgs, work_actor_px=0, model_prior=model_prior,
+                               segmenter=segmenter, refine_rig=refine_rig)
+    else:
+        tracked = track_frames(cameras, sources, frames, plates=plates, model=model, config=cfg, skel=skel,
+                               body=body, pose0=pose0, bgs=bgs, work_actor_px=0, model_prior=model_prior,
+                               segmenter=segmenter, refine_rig=refine_rig)
+    for n, (state, fi, res, J) in enumerate(tracked):
         if n == 0:      # the first frame carries the initialisation's cost
             res.seconds += init_seconds
             state.seconds[0] = res.seconds

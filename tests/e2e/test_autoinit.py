@@ -278,6 +278,44 @@ def test_auto_start_without_plates_names_the_missing_plate():
     src = open_footage([os.path.join(d, "videos", f"{c.name}.mp4") for c in cams], cams)
     try:
         with pytest.raises(MocapInputError, match=r"^frame 0: .*no background plate was given.*plate per camera"):
+            list(ai.auto_track_frames(cams, src, range(2), segmenter="off", detector_start=False))
+    finally:
+        for s in src:
+            s.close()
+
+
+def test_auto_start_falls_back_on_the_detector(monkeypatch):
+    """When the silhouettes give no start (here: no plate, the segmenter off, so the actor
+    is in the learnt background), ``--init auto`` starts from the person detector's joints
+    (faked here: the take's true joints, so the test is of the flow, not of the detector)
+    and says so; where the detector cannot run, the refusal gives both reasons."""
+    from test_operators_body import cached_take
+    from markerless_mocap.core import detector
+    d = cached_take(**AUTO_TAKE)
+    cams = load_calibration(os.path.join(d, "calib.toml"))
+    gt = read_trc(os.path.join(d, "gt", "joints.trc"))["positions"][0]
+    seen = {}
+
+    def fake_detect_start(cameras, images, frame, min_visibility=0.5):
+        seen["frame"], seen["n"] = frame, len(images)
+        return ({n: gt[k] for k, n in enumerate(TRC_JOINTS)},
+                {"frame": frame, "cameras_with_person": [c.name for c in cameras],
+                 "per_camera": {c.name: len(TRC_JOINTS) for c in cameras}, "joints": {"swapped": {}}})
+
+    monkeypatch.setattr(detector, "available", lambda: True)
+    monkeypatch.setattr(detector, "detect_start", fake_detect_start)
+    src = open_footage([os.path.join(d, "videos", f"{c.name}.mp4") for c in cams], cams)
+    try:
+        rep = {}
+        out = list(ai.auto_track_frames(cams, src, range(2), segmenter="off", report=rep))
+        assert seen == {"frame": 0, "n": 4} and len(out) == 2
+        assert rep["auto_init"]["start"] == "detector"
+        assert "no background plate was given" in rep["auto_init"]["silhouette_start_refused"]
+        text, confident = ai.describe_start(rep["auto_init"])
+        assert not confident and text.startswith("started from the person detector's joints") and "cam01" in text
+        monkeypatch.setattr(detector, "available", lambda: False)
+        monkeypatch.setattr(detector, "unavailable_reason", lambda: "no mediapipe")
+        with pytest.raises(MocapInputError, match=r"^frame 0: .*no background plate.*cannot run here: no mediapipe"):
             list(ai.auto_track_frames(cams, src, range(2), segmenter="off"))
     finally:
         for s in src:
