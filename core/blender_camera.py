@@ -24,9 +24,16 @@ A Blender camera looks along its local -z with y up: its axes are OpenCV's turne
 (camera -> world, C = camera centre).  Blender has no lens distortion: ``dist`` is
 carried in the parameter dict under ``"dist"`` only so the caller can store it.
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from .camera import Camera
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["opencv_to_blender", "blender_to_opencv", "camera_from_blender", "FLIP_YZ",
            "DEFAULT_SENSOR_MM"]
@@ -37,7 +44,8 @@ FLIP_YZ = np.diag([1.0, -1.0, -1.0])
 DEFAULT_SENSOR_MM = 36.0
 
 
-def opencv_to_blender(cam, sensor_size=DEFAULT_SENSOR_MM, clip_start=0.01, clip_end=1000.0):
+def opencv_to_blender(cam: Camera, sensor_size: float = DEFAULT_SENSOR_MM, clip_start: float = 0.01,
+                      clip_end: float = 1000.0) -> dict[str, Any]:
     """Blender camera parameters reproducing an OpenCV camera (without distortion).
 
     Parameters
@@ -107,7 +115,7 @@ def _rotation_from_matrix_world(M):
     return Rb
 
 
-def blender_to_opencv(params):
+def blender_to_opencv(params: dict[str, Any] | object) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
     """Exact inverse of :func:`opencv_to_blender`.
 
     ``params``: dict (or object with attributes) holding ``lens``, ``sensor_width``,
@@ -147,7 +155,8 @@ def blender_to_opencv(params):
     return K, R, t, (w, h)
 
 
-def camera_from_blender(params, name=None, dist=None):
+def camera_from_blender(params: dict[str, Any] | object, name: str | None = None,
+                        dist: ArrayLike | None = None) -> Camera:
     """:func:`blender_to_opencv` wrapped into a Camera (distortion supplied by the caller)."""
     K, R, t, size = blender_to_opencv(params)
     if name is None:

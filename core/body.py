@@ -15,7 +15,11 @@ joints: contours there are not observable and are not modelled (thesis §4.2).
 Generic sizes are for a 1.75 m adult; :func:`make_body` scales lengths with the
 skeleton's segments and girths with ``girth``.
 """
+from __future__ import annotations
+
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -66,7 +70,7 @@ class Body:
     offset : (C, 3) cone-frame origin (base centre) in the segment frame
     a, b : base semi-axes (m); k : taper rate (1/m); h : height (m)
     """
-    names: tuple
+    names: tuple[str, ...]
     seg: np.ndarray
     offset: np.ndarray
     a: np.ndarray
@@ -78,29 +82,29 @@ class Body:
         return len(self.names)
 
     @property
-    def taper(self):
+    def taper(self) -> np.ndarray:
         return 1 + self.k * self.h
 
-    def copy(self):
+    def copy(self) -> Body:
         return Body(tuple(self.names), self.seg.copy(), self.offset.copy(), self.a.copy(),
                     self.b.copy(), self.k.copy(), self.h.copy())
 
-    def index(self, name):
+    def index(self, name: str) -> int:
         return self.names.index(name)
 
-    def world_frames(self, kin):
+    def world_frames(self, kin: sk.Kinematics) -> tuple[np.ndarray, np.ndarray]:
         """Cone frames in world: (R (C,3,3), o (C,3)) from a :class:`skeleton.Kinematics`."""
         R = kin.R[self.seg]
         o = kin.o[self.seg] + np.einsum("cij,cj->ci", R, self.offset)
         return R, o
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, list]:
         return {"names": list(self.names), "seg": [sk.SEGMENT_NAMES[s] for s in self.seg],
                 "offset": self.offset.tolist(), "a": self.a.tolist(), "b": self.b.tolist(),
                 "taper": self.taper.tolist(), "h": self.h.tolist()}
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: Mapping[str, Any]) -> Body:
         h = np.asarray(d["h"], float)
         taper = np.asarray(d["taper"], float)
         return cls(tuple(d["names"]), np.array([sk.SEG[s] for s in d["seg"]]),
@@ -108,13 +112,13 @@ class Body:
                    np.asarray(d["b"], float), (taper - 1) / h, h)
 
 
-def stature(skel):
+def stature(skel: sk.Skeleton) -> float:
     """Standing height (m) of ``skel`` in the rest pose: sole to the top of the head."""
     return float(skel.rest_origins[sk.SEG["head"]][2] - skel.rest_origins[sk.SEG["l_foot"]][2]
                  + skel.lengths["head"] + skel.lengths["ankle_height"])
 
 
-def make_body(skel, model=17, girth=1.0):
+def make_body(skel: sk.Skeleton, model: int = 17, girth: float = 1.0) -> Body:
     """Cones for ``skel`` (a :class:`skeleton.Skeleton`).
 
     Lengths follow the skeleton's segments; base semi-axes are the generic adult values

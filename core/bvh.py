@@ -22,9 +22,13 @@ Conventions
 * Joints are written depth first (children in the order of their index); the reader returns them
   in the file's order, so compare by name after a round trip of a skeleton not already in that order.
 """
+from __future__ import annotations
+
 import os
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,10 +36,13 @@ from .cleanup import axis_rotation, matrix_to_euler
 from .errors import MocapInputError
 from .fileio import atomic_write_text
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
 POS_CHANNELS = ("Xposition", "Yposition", "Zposition")
 
 
-def default_channels(parents, order="XYZ"):
+def default_channels(parents: Iterable[int], order: str = "XYZ") -> list[tuple[str, ...]]:
     """Channel names per joint: root 3 positions + 3 rotations, others 3 rotations, in ``order``."""
     rot = tuple(f"{c}rotation" for c in order.upper())
     return [POS_CHANNELS + rot if p < 0 else rot for p in parents]
@@ -52,11 +59,11 @@ class BvhSkeleton:
     (e.g. ``("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")``).
     """
 
-    names: list
+    names: list[str]
     parents: np.ndarray
     offsets: np.ndarray
-    end_sites: dict = field(default_factory=dict)
-    channels: list = None
+    end_sites: dict[int, np.ndarray] = field(default_factory=dict)
+    channels: list[tuple[str, ...]] | None = None
 
     def __post_init__(self):
         self.names = [str(n) for n in self.names]
@@ -80,13 +87,13 @@ class BvhSkeleton:
         self.topological_order()  # raises on a cycle
 
     @property
-    def root(self):
+    def root(self) -> int:
         return int(np.flatnonzero(self.parents < 0)[0])
 
-    def children(self, j):
+    def children(self, j: int) -> list[int]:
         return [int(c) for c in np.flatnonzero(self.parents == j)]
 
-    def topological_order(self):
+    def topological_order(self) -> list[int]:
         """Depth-first order from the root (children by increasing index): list of J indices."""
         order, stack = [], [self.root]
         while stack:
@@ -99,7 +106,8 @@ class BvhSkeleton:
 
 
 # ---------------------------------------------------------------------------------- kinematics
-def forward_kinematics(skel, root_positions, local_rotations):
+def forward_kinematics(skel: BvhSkeleton, root_positions: ArrayLike,
+                       local_rotations: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """World joint positions and rotations.
 
     skel : BvhSkeleton; root_positions : (F, 3) (same units as the offsets); local_rotations :
@@ -125,13 +133,16 @@ def forward_kinematics(skel, root_positions, local_rotations):
     return X, G
 
 
-def end_site_positions(skel, world_positions, world_rotations):
+def end_site_positions(skel: BvhSkeleton, world_positions: np.ndarray,
+                       world_rotations: np.ndarray) -> dict[int, np.ndarray]:
     """World positions of the end sites: dict {joint index: (F, 3)}."""
     return {j: world_positions[:, j] + world_rotations[:, j] @ o for j, o in skel.end_sites.items()}
 
 
-def hanim_from_world(names, parents, world_positions, world_rotations, rest_frame_positions,
-                     rest_frame_rotations, end_sites=None):
+def hanim_from_world(names: Sequence[str], parents: ArrayLike, world_positions: ArrayLike,
+                     world_rotations: ArrayLike, rest_frame_positions: ArrayLike,
+                     rest_frame_rotations: ArrayLike, end_sites: Mapping[int, ArrayLike] | None = None,
+                     ) -> tuple[BvhSkeleton, np.ndarray, np.ndarray]:
     """Convert a kinematic chain's own world frames to an H-Anim style BVH (docs/method.md §12).
 
     names : J str; parents : (J,) int (-1 root); world_positions (F, J, 3) metres and
@@ -176,7 +187,8 @@ def hanim_from_world(names, parents, world_positions, world_rotations, rest_fram
 
 
 # -------------------------------------------------------------------------------------- writing
-def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", scale=1.0, precision=6):
+def write_bvh(path: str | os.PathLike, skel: BvhSkeleton, root_positions: ArrayLike, local_rotations: ArrayLike,
+              fps: float, order: str | None = "XYZ", scale: float = 1.0, precision: int = 6) -> dict[str, Any]:
     """Write a BVH file atomically.
 
     path : output file; skel : BvhSkeleton (offsets in metres, or whatever unit ``scale`` converts
@@ -257,7 +269,7 @@ def write_bvh(path, skel, root_positions, local_rotations, fps, order="XYZ", sca
 
 
 # -------------------------------------------------------------------------------------- reading
-def read_bvh(path, scale=1.0):
+def read_bvh(path: str | os.PathLike, scale: float = 1.0) -> tuple[BvhSkeleton, np.ndarray, np.ndarray, float]:
     """Read a BVH file.
 
     Any rotation channel order / subset per joint; root position channels in any order.

@@ -6,12 +6,15 @@ returns the cameras in file order, in metres, OpenCV conventions (``core.camera`
 Every problem raises :class:`core.errors.CalibrationError` naming the file (and the
 camera / table).  See each reader's docstring for the format's details.
 """
+from __future__ import annotations
+
 import json
 import math
 import os
 import tomllib
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -131,7 +134,7 @@ def _apply_image_size(cams, image_size, path):
 
 
 # ---------------------------------------------------------------------- TOML
-def load_toml(path, units="auto"):
+def load_toml(path: str | os.PathLike, units: str = "auto") -> list[Camera]:
     """Pose2Sim / anipose / FreeMoCap calibration TOML.
 
     One table per camera (any table name; ``[metadata]`` and any table without a
@@ -200,7 +203,7 @@ def _fmt_list(v):
     return "[ " + ", ".join(_fmt(x) for x in v) + "]"
 
 
-def save_toml(cameras, path, error=0.0):
+def save_toml(cameras: Sequence[Camera], path: str | os.PathLike, error: float = 0.0) -> None:
     """Write a Pose2Sim / anipose calibration TOML atomically.
 
     Tables ``[cam_01]``, ``[cam_02]``... in list order, each with ``name``,
@@ -286,7 +289,9 @@ def _find_sibling(path):
     return None
 
 
-def load_opencv_yml(path, extra=None, units="auto", image_size=None):
+def load_opencv_yml(path: str | os.PathLike, extra: str | os.PathLike | None = None, units: str = "auto",
+                    image_size: Sequence[float] | Sequence[Sequence[float] | None]
+                    | dict[str, Sequence[float] | None] | None = None) -> list[Camera]:
     """EasyMocap / OpenCV FileStorage calibration: ``intri.yml`` + ``extri.yml``.
 
     ``path`` may be either file; ``extra`` is the other one, else the sibling with
@@ -361,7 +366,7 @@ def _qattr(el, key, path, cam):
         raise CalibrationError(f"{path}: camera {cam!r}: <{el.tag} {key}={v!r}> is not a number") from None
 
 
-def load_qca(path, units="mm"):
+def load_qca(path: str | os.PathLike, units: str = "mm") -> list[Camera]:
     """Qualisys QTM calibration export ``.qca.txt`` (XML).
 
     Per ``<camera serial=... model=...>`` (camera name = serial):
@@ -468,7 +473,9 @@ def _sniff(path):
     return "toml"
 
 
-def load_calibration(path, extra=None, units="auto", image_size=None):
+def load_calibration(path: str | os.PathLike, extra: str | os.PathLike | None = None, units: str = "auto",
+                     image_size: Sequence[float] | Sequence[Sequence[float] | None]
+                     | dict[str, Sequence[float] | None] | None = None) -> list[Camera]:
     """Load a calibration file -> ``list[Camera]`` in file order, metres.
 
     Dispatches on content (then extension): OpenCV FileStorage (``%YAML`` header) ->

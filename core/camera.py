@@ -26,27 +26,34 @@ All point methods are vectorised over ``(N, 3)`` / ``(N, 2)`` arrays (no Python 
 Points behind the camera (Z <= 0) are projected anyway, as OpenCV does; use
 :meth:`Camera.in_front` to mask them.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
 __all__ = ["Camera", "rodrigues", "rotation_to_rodrigues", "look_at_rotation"]
 
 
-def rodrigues(rvec):
+def rodrigues(rvec: ArrayLike) -> np.ndarray:
     """Rodrigues vector (3,) radians -> rotation matrix (3, 3) float64."""
     R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
     return R
 
 
-def rotation_to_rodrigues(R):
+def rotation_to_rodrigues(R: ArrayLike) -> np.ndarray:
     """Rotation matrix (3, 3) -> Rodrigues vector (3,) radians."""
     rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64).reshape(3, 3))
     return rvec.reshape(3)
 
 
-def look_at_rotation(eye, target, up=(0.0, 0.0, 1.0)):
+def look_at_rotation(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> np.ndarray:
     """World -> camera rotation (3, 3) of an OpenCV camera at ``eye`` looking at ``target``.
 
     Camera z points from ``eye`` to ``target``; camera y (image down) is as close as
@@ -100,7 +107,7 @@ class Camera:
     dist: np.ndarray = field(default_factory=lambda: np.zeros(5))
     R: np.ndarray = field(default_factory=lambda: np.eye(3))
     t: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    size: tuple = None
+    size: tuple[int, int] | None = None
     fisheye: bool = False
 
     def __post_init__(self):
@@ -128,12 +135,15 @@ class Camera:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_rvec(cls, name, K, dist, rvec, t, size=None):
+    def from_rvec(cls, name: str, K: ArrayLike, dist: ArrayLike | None, rvec: ArrayLike, t: ArrayLike,
+                  size: Sequence[float] | None = None) -> Camera:
         """Build from a Rodrigues vector (3,) world -> camera."""
         return cls(name=name, K=K, dist=dist, R=rodrigues(rvec), t=t, size=size)
 
     @classmethod
-    def from_intrinsics(cls, name, size, fx, fy=None, cx=None, cy=None, dist=None, R=None, t=None):
+    def from_intrinsics(cls, name: str, size: Sequence[float], fx: float, fy: float | None = None,
+                        cx: float | None = None, cy: float | None = None, dist: ArrayLike | None = None,
+                        R: ArrayLike | None = None, t: ArrayLike | None = None) -> Camera:
         """Build from focal lengths and principal point in pixels.
 
         ``cx, cy`` default to the image centre ``((w - 1) / 2, (h - 1) / 2)`` in the
@@ -148,8 +158,9 @@ class Camera:
                    R=np.eye(3) if R is None else R, t=np.zeros(3) if t is None else t, size=size)
 
     @classmethod
-    def look_at(cls, name, eye, target, size, fx, fy=None, cx=None, cy=None, dist=None,
-                up=(0.0, 0.0, 1.0)):
+    def look_at(cls, name: str, eye: ArrayLike, target: ArrayLike, size: Sequence[float], fx: float,
+                fy: float | None = None, cx: float | None = None, cy: float | None = None,
+                dist: ArrayLike | None = None, up: ArrayLike = (0.0, 0.0, 1.0)) -> Camera:
         """Camera at ``eye`` (3,) metres looking at ``target`` (3,), ``up`` up in the image."""
         R = look_at_rotation(eye, target, up)
         t = -R @ np.asarray(eye, dtype=np.float64)
@@ -157,43 +168,43 @@ class Camera:
 
     # ------------------------------------------------------------------ properties
     @property
-    def center(self):
+    def center(self) -> np.ndarray:
         """Camera centre in world coordinates (3,), metres: ``-R.T @ t``."""
         return -self.R.T @ self.t
 
     @property
-    def rvec(self):
+    def rvec(self) -> np.ndarray:
         """Rodrigues vector (3,) of ``R``."""
         return rotation_to_rodrigues(self.R)
 
     @property
-    def fx(self):
+    def fx(self) -> float:
         return float(self.K[0, 0])
 
     @property
-    def fy(self):
+    def fy(self) -> float:
         return float(self.K[1, 1])
 
     @property
-    def cx(self):
+    def cx(self) -> float:
         return float(self.K[0, 2])
 
     @property
-    def cy(self):
+    def cy(self) -> float:
         return float(self.K[1, 2])
 
     @property
-    def has_distortion(self):
+    def has_distortion(self) -> bool:
         """True unless the camera is an ideal pinhole (a fisheye camera always distorts)."""
         return self.fisheye or bool(np.any(self.dist != 0))
 
     # ------------------------------------------------------------------ geometry
-    def to_camera(self, X):
+    def to_camera(self, X: ArrayLike) -> np.ndarray:
         """World points ``(..., 3)`` -> camera coordinates ``(..., 3)`` (metres)."""
         X = np.asarray(X, dtype=np.float64)
         return X @ self.R.T + self.t
 
-    def image_down(self, min_tilt=0.3):
+    def image_down(self, min_tilt: float = 0.3) -> np.ndarray | None:
         """Unit image direction ``(2,)`` (u, v) of the world's down (-Z, the calibration
         convention) at the principal point, or None when the camera looks within
         ``min_tilt`` (sine of the angle) of straight up or down, where the image has no
@@ -205,7 +216,7 @@ class Camera:
         v = np.array([self.fx * d[0], self.fy * d[1]])
         return v / np.linalg.norm(v)
 
-    def in_front(self, X, min_depth=1e-9):
+    def in_front(self, X: ArrayLike, min_depth: float = 1e-9) -> np.ndarray:
         """Bool ``(N,)``: camera depth Z of each world point ``(N, 3)`` > ``min_depth``."""
         return self.to_camera(X)[..., 2] > min_depth
 
@@ -239,7 +250,7 @@ class Camera:
         yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
         return xd, yd, r2, radial
 
-    def project_normalized(self, xn):
+    def project_normalized(self, xn: ArrayLike) -> np.ndarray:
         """Ideal normalised coordinates ``(N, 2)`` (x = X/Z, y = Y/Z) -> distorted pixels ``(N, 2)``."""
         xn = np.asarray(xn, dtype=np.float64)
         if self.fisheye:
@@ -249,7 +260,7 @@ class Camera:
         K = self.K
         return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=-1)
 
-    def project(self, X):
+    def project(self, X: ArrayLike) -> np.ndarray:
         """World points ``(N, 3)`` metres -> pixels ``(N, 2)``, identical to ``cv2.projectPoints``
         (``cv2.fisheye.projectPoints`` for a fisheye camera)."""
         Xc = self.to_camera(X)
@@ -258,7 +269,7 @@ class Camera:
             xn = Xc[..., :2] / z[..., None]
         return self.project_normalized(xn)
 
-    def project_jacobian(self, X):
+    def project_jacobian(self, X: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Pixels and their analytic derivative w.r.t. the world point.
 
         Parameters
@@ -302,7 +313,7 @@ class Camera:
         Jc[..., 1, 2] = -fy * (dyd_dx * x + dyd_dy * y) * iz
         return uv, Jc @ self.R
 
-    def undistort_points(self, uv, iterations=40):
+    def undistort_points(self, uv: ArrayLike, iterations: int = 40) -> np.ndarray:
         """Distorted pixels ``(N, 2)`` -> ideal pinhole pixels ``(N, 2)`` with the same K.
 
         ``cv2.undistortPoints(uv, K, dist, P=K)``, but with ``iterations`` fixed-point
@@ -338,7 +349,7 @@ class Camera:
         return np.stack([K[0, 0] * xd * scale + K[0, 2], K[1, 1] * yd * scale + K[1, 2]], axis=-1)
 
     # ------------------------------------------------------------------ image size
-    def with_size(self, size):
+    def with_size(self, size: Iterable[float]) -> Camera:
         """Copy with ``size = (w, h)`` and the **same** K (declares the image size).
 
         Use when the calibration did not store the size (EasyMocap) or when footage is
@@ -347,7 +358,7 @@ class Camera:
         return replace(self, K=self.K.copy(), dist=self.dist.copy(), R=self.R.copy(),
                        t=self.t.copy(), size=tuple(size))
 
-    def resized(self, size):
+    def resized(self, size: Iterable[float]) -> Camera:
         """Copy for footage resized (as by ``cv2.resize``) from ``self.size`` to ``size``.
 
         With per-axis factors ``s = new / old``, pixel centres map as
@@ -367,7 +378,7 @@ class Camera:
         return replace(self, K=K, dist=self.dist.copy(), R=self.R.copy(), t=self.t.copy(),
                        size=(nw, nh))
 
-    def scaled(self, factor):
+    def scaled(self, factor: float) -> Camera:
         """Copy for footage scaled by ``factor``: size ``round(w * factor), round(h * factor)``.
 
         K is rescaled with the exact per-axis ratio of the rounded sizes (see :meth:`resized`).
@@ -378,7 +389,7 @@ class Camera:
         return self.resized((max(1, int(round(w * factor))), max(1, int(round(h * factor)))))
 
     # ------------------------------------------------------------------ comparison
-    def isclose(self, other, atol=1e-9, rtol=1e-9):
+    def isclose(self, other: Camera, atol: float = 1e-9, rtol: float = 1e-9) -> bool:
         """Same name and size, and K, dist, R, t equal within tolerances."""
         return (self.name == other.name and self.size == other.size and self.fisheye == other.fisheye
                 and np.allclose(self.K, other.K, rtol=rtol, atol=atol)

@@ -12,9 +12,17 @@ Conventions
 * Column vectors: a world rotation maps local to world coordinates, ``x_world = R @ x_local``.
 * NaN marks a missing value everywhere; functions keep NaN frames NaN.
 """
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import signal
 from scipy.spatial.transform import Rotation, Slerp
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 TWO_PI = 2.0 * np.pi
 _AXES = {"X": 0, "Y": 1, "Z": 2}
@@ -28,7 +36,7 @@ def _check_order(order):
     return order
 
 
-def axis_rotation(axis, angle):
+def axis_rotation(axis: str, angle: ArrayLike) -> np.ndarray:
     """Rotation matrices about a coordinate axis.
 
     axis : "X", "Y" or "Z";  angle : array (...,) radians  ->  (..., 3, 3)
@@ -46,7 +54,7 @@ def axis_rotation(axis, angle):
     return R
 
 
-def euler_to_matrix(angles, order="XYZ"):
+def euler_to_matrix(angles: ArrayLike, order: str = "XYZ") -> np.ndarray:
     """Euler angles (..., 3) radians -> rotation matrices (..., 3, 3), ``R = R_o0(a) R_o1(b) R_o2(c)``."""
     order = _check_order(order)
     A = np.asarray(angles, dtype=float)
@@ -79,7 +87,7 @@ def _closest_equivalent(e, prev, order):
     return best
 
 
-def unwrap_euler(angles, order="XYZ"):
+def unwrap_euler(angles: ArrayLike, order: str = "XYZ") -> np.ndarray:
     """Remove 2 pi jumps and 180-degree branch flips from an Euler angle sequence.
 
     angles : (F, 3) radians, Euler ``order``.  Per frame the equivalent triplet (any 2 pi shift of
@@ -102,7 +110,8 @@ def unwrap_euler(angles, order="XYZ"):
     return A
 
 
-def matrix_to_euler(R, order="XYZ", continuous=True, gimbal_eps=1e-6):
+def matrix_to_euler(R: ArrayLike, order: str = "XYZ", continuous: bool = True,
+                    gimbal_eps: float = 1e-6) -> np.ndarray:
     """Rotation matrices (F, 3, 3) -> Euler angles (F, 3) radians with ``R = R_o0(a) R_o1(b) R_o2(c)``.
 
     continuous=True: each frame takes the equivalent triplet closest to the previous frame (as
@@ -157,7 +166,8 @@ def _runs(mask):
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
-def repair_flips(angles, limits=None, jump=np.pi / 2, max_run=3, period=TWO_PI, match_tol=np.pi / 8):
+def repair_flips(angles: ArrayLike, limits: ArrayLike | None = None, jump: float = np.pi / 2, max_run: int = 3,
+                 period: float = TWO_PI, match_tol: float = np.pi / 8) -> tuple[np.ndarray, np.ndarray]:
     """Detect and fix isolated angle flips in per-frame angle channels.
 
     angles : (F, k) radians (or (F,)).  Runs 1..``max_run`` frames long that jump away by more
@@ -245,7 +255,8 @@ def _geodesic(Ra, Rb):
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
-def continuous_rotations(R, jump=np.pi / 2, max_run=3, symmetry_axis=None):
+def continuous_rotations(R: ArrayLike, jump: float = np.pi / 2, max_run: int = 3,
+                         symmetry_axis: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Repair rotation flips in a sequence of rotation matrices.
 
     R : (F, 3, 3).  Two repairs, in this order:
@@ -302,7 +313,7 @@ def continuous_rotations(R, jump=np.pi / 2, max_run=3, symmetry_axis=None):
     return R, repaired
 
 
-def continuous_quaternions(q):
+def continuous_quaternions(q: ArrayLike) -> np.ndarray:
     """Quaternions (F, 4) (any component order) with signs chosen so consecutive frames have a
     non-negative dot product (q and -q are the same rotation).  NaN frames stay NaN."""
     Q = np.array(q, dtype=float)
@@ -317,7 +328,7 @@ def continuous_quaternions(q):
 
 
 # ----------------------------------------------------------------------------------- filtering
-def butterworth_zero_phase(x, fps, cutoff_hz, order=4):
+def butterworth_zero_phase(x: ArrayLike, fps: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
     """Zero-phase low-pass Butterworth filter along the frame axis.
 
     x : (F, ...) per-frame values; fps : frames per second; cutoff_hz : cut-off frequency (Hz), must be
@@ -356,7 +367,7 @@ def butterworth_zero_phase(x, fps, cutoff_hz, order=4):
 
 
 # ----------------------------------------------------------------------------------- key reduction
-def hermite_slopes(t, y, clamped=True):
+def hermite_slopes(t: ArrayLike, y: ArrayLike, clamped: bool = True) -> np.ndarray:
     """Tangent slopes (dy/dt) at keys for the "cubic" interpolation of :func:`reduce_keys`.
 
     t : (n,) increasing key times; y : (n,) or (n, k) key values.  Inner keys: the mean of the two
@@ -385,7 +396,7 @@ def hermite_slopes(t, y, clamped=True):
     return m[:, 0] if sq else m
 
 
-def interpolate_keys(t, x, keys, method="linear"):
+def interpolate_keys(t: ArrayLike, x: ArrayLike, keys: ArrayLike, method: str = "linear") -> np.ndarray:
     """Evaluate the key curve at every sample time.
 
     t : (F,) times; x : (F,) or (F, k) values; keys : sorted indices of kept keys (first and last
@@ -418,7 +429,7 @@ def interpolate_keys(t, x, keys, method="linear"):
     return out[:, 0] if sq else out
 
 
-def reduce_keys(t, x, tol, method="linear"):
+def reduce_keys(t: ArrayLike, x: ArrayLike, tol: ArrayLike, method: str = "linear") -> np.ndarray:
     """Indices of the keys to keep so that the key curve stays within ``tol`` of every sample.
 
     t : (F,) increasing times; x : (F,) one channel, or (F, k) channels sharing keys (error = max over
@@ -465,7 +476,8 @@ def reduce_keys(t, x, tol, method="linear"):
 
 
 # ------------------------------------------------------------------------------------------- feet
-def foot_contacts(positions, fps, height_thresh, speed_thresh, min_frames=3, up_axis=2, floor=0.0):
+def foot_contacts(positions: ArrayLike, fps: float, height_thresh: float, speed_thresh: float, min_frames: int = 3,
+                  up_axis: int = 2, floor: float = 0.0) -> np.ndarray:
     """Planted-foot detection.
 
     positions : (F, 3) ankle or toe positions, metres; fps : frames per second; height_thresh : metres
@@ -492,7 +504,7 @@ def foot_contacts(positions, fps, height_thresh, speed_thresh, min_frames=3, up_
     return c
 
 
-def lock_feet(positions, contacts, blend_frames=4, mode="mean"):
+def lock_feet(positions: ArrayLike, contacts: ArrayLike, blend_frames: int = 4, mode: str = "mean") -> np.ndarray:
     """Target positions that hold a foot still while planted, with smooth blending in and out.
 
     positions : (F, 3) metres; contacts : bool (F,) (e.g. :func:`foot_contacts`).  Each planted run
@@ -533,7 +545,8 @@ def lock_feet(positions, contacts, blend_frames=4, mode="mean"):
     return T
 
 
-def two_bone_ik(hip, knee, ankle, target, pole=None, eps=1e-9):
+def two_bone_ik(hip: ArrayLike, knee: ArrayLike, ankle: ArrayLike, target: ArrayLike, pole: ArrayLike | None = None,
+                eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """Analytic two-bone IK keeping segment lengths.
 
     hip, knee, ankle, target : (..., 3) metres; pole : (..., 3) a point the knee should bend towards
@@ -567,7 +580,8 @@ def two_bone_ik(hip, knee, ankle, target, pole=None, eps=1e-9):
 
 
 # ------------------------------------------------------------------------------------ joint limits
-def joint_limit_violations(angles_deg, limits):
+def joint_limit_violations(angles_deg: Mapping[str, ArrayLike], limits: Mapping[str, Sequence[float]],
+                           ) -> list[tuple[int, str, float, float, float]]:
     """Frames where a joint angle leaves its range.
 
     angles_deg : dict name -> (F,) degrees; limits : dict name -> (lo, hi) degrees.  Names in only

@@ -66,9 +66,19 @@ cones' own tight boxes.
 Shapes: C cones, P tests (pairs + 2 per adjacent pair), x (44,) pose displacement.
 Units: metres.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from . import skeleton as sk
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .body import Body
 
 __all__ = ["cone_boxes", "obb_overlap", "closest_points_segments", "capsule_distance",
            "CollisionModel", "TRUNK_CONES"]
@@ -84,7 +94,8 @@ def _dot(a, b):
 
 # ----------------------------------------------------------------------------- boxes
 
-def cone_boxes(R, o, a, b, k, h):
+def cone_boxes(R: ArrayLike, o: ArrayLike, a: ArrayLike, b: ArrayLike, k: ArrayLike,
+               h: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Oriented bounding boxes of truncated elliptical cones.
 
     R (C,3,3) cone frames in world (columns = local x, y, z axes), o (C,3) base centres,
@@ -101,7 +112,8 @@ def cone_boxes(R, o, a, b, k, h):
     return centers, R.copy(), half
 
 
-def obb_overlap(c1, A1, e1, c2, A2, e2):
+def obb_overlap(c1: ArrayLike, A1: ArrayLike, e1: ArrayLike, c2: ArrayLike, A2: ArrayLike,
+                e2: ArrayLike) -> np.ndarray:
     """Separating-axis test of oriented boxes (Gottschalk's 15 axes, with |.|, erratum).
 
     c (..., 3) centres, A (..., 3, 3) axes as columns, e (..., 3) half extents (any
@@ -132,7 +144,8 @@ def obb_overlap(c1, A1, e1, c2, A2, e2):
 
 # ----------------------------------------------------------------------------- segments
 
-def closest_points_segments(A, u, C, v, parallel_tol=1e-10):
+def closest_points_segments(A: ArrayLike, u: ArrayLike, C: ArrayLike, v: ArrayLike, parallel_tol: float = 1e-10,
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Closest points of the segments ``A + s u`` and ``C + t v``, s, t in [0, 1].
 
     A, u, C, v (N,3) (or (3,)).  Unclamped solution (docs/method.md §9, erratum on t)::
@@ -185,7 +198,8 @@ def _min_1d(p, v, kappa):
     return np.clip(t0 + tau, 0.0, 1.0)
 
 
-def capsule_distance(A, u, r1, k1, C, v, r2, k2):
+def capsule_distance(A: ArrayLike, u: ArrayLike, r1: ArrayLike, k1: ArrayLike, C: ArrayLike, v: ArrayLike,
+                     r2: ArrayLike, k2: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Signed distance of two tapered capsules (convex, closed form).
 
     Capsule 1: spheres of radius ``r1 + k1 s`` centred at ``A + s u``, s in [0,1]
@@ -259,7 +273,7 @@ def _point_capsule(P, C, v, r2, k2):
 
 # ----------------------------------------------------------------------------- model
 
-def adjacent_cone_pairs(body):
+def adjacent_cone_pairs(body: Body) -> list[tuple[int, int]]:
     """(parent cone, child cone) index pairs: each cone and the nearest cone up its chain."""
     seg_cones = {}
     for c, s in enumerate(body.seg):
@@ -290,7 +304,9 @@ class CollisionModel:
     weight : w, residual units per metre.
     """
 
-    def __init__(self, body, adjacent_pairs=None, exclude=None, limit=0.02, weight=1000.0):
+    def __init__(self, body: Body, adjacent_pairs: Iterable[Sequence[int | str]] | None = None,
+                 exclude: Iterable[Sequence[int | str]] | None = None, limit: float = 0.02,
+                 weight: float = 1000.0) -> None:
         names = list(body.names)
         C = len(names)
         idx = lambda n: names.index(n) if isinstance(n, str) else int(n)
@@ -318,12 +334,12 @@ class CollisionModel:
 
     # -------------------------------------------------------------- bookkeeping
     @property
-    def n_tests(self):
+    def n_tests(self) -> int:
         """P = number of full pairs + 2 x number of adjacent pairs (length of the residual)."""
         return len(self.full_pairs) + len(self.mid_tests)
 
     @property
-    def test_names(self):
+    def test_names(self) -> list[str]:
         """(P,) labels "a|b" (full test) or "mid(a)>b" (mid-point of a against cone b)."""
         out = [f"{self.names[i]}|{self.names[j]}" for i, j in self.full_pairs]
         out += [f"mid({self.names[i]})>{self.names[j]}" for i, j in self.mid_tests]
@@ -331,7 +347,7 @@ class CollisionModel:
 
     # -------------------------------------------------------------- geometry
     @staticmethod
-    def capsules(kin, body):
+    def capsules(kin: sk.Kinematics, body: Body) -> dict[str, Any]:
         """World tapered capsules of the cones and boxes that contain them.
 
         Capsule of a cone: axis from z = e0 to z = h - e1 of the cone's axis, with
@@ -362,7 +378,8 @@ class CollisionModel:
         centers = o + zax * (0.5 * (zlo + zhi))[:, None]
         return dict(A=A, u=u, r=r0, kr=r1 - r0, box=(centers, R, half), mid=o + zax * (0.5 * h)[:, None])
 
-    def depths(self, kin, body, gate=True):
+    def depths(self, kin: sk.Kinematics, body: Body,
+               gate: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Signed distances of all tests.
 
         Returns ``(D (P,) metres, P1 (P,3), P2 (P,3), tested (P,) bool)``; tests not
@@ -401,7 +418,7 @@ class CollisionModel:
     def _test_cones(self):
         return np.concatenate([self.full_pairs, self.mid_tests], 0) if self.n_tests else np.zeros((0, 2), int)
 
-    def residuals(self, kin, body):
+    def residuals(self, kin: sk.Kinematics, body: Body) -> tuple[np.ndarray, np.ndarray]:
         """Repulsion residuals and their Jacobian.
 
         kin : core.skeleton.Kinematics of the pose (forward_kinematics(skel, pose, x));
@@ -437,7 +454,8 @@ class CollisionModel:
         J[act] = (-w * dphi)[:, None] * dD      # root columns vanish: n // P2 - P1
         return r, J
 
-    def max_penetration(self, kin, body, non_adjacent_only=True, tolerated=True):
+    def max_penetration(self, kin: sk.Kinematics, body: Body, non_adjacent_only: bool = True,
+                        tolerated: bool = True) -> tuple[float, tuple[str, str] | None]:
         """Deepest interpenetration: ``(depth metres >= 0, names (i, j) or None)``.
 
         ``non_adjacent_only``: only the full (non-adjacent) tests; ``tolerated``:
@@ -453,14 +471,14 @@ class CollisionModel:
         i, j = self._test_cones()[q]
         return float(pen[q]), (self.names[i], self.names[j])
 
-    def overlaps(self, kin, body, tolerated=False):
+    def overlaps(self, kin: sk.Kinematics, body: Body, tolerated: bool = False) -> list[tuple[str, float]]:
         """List of (test name, penetration m) for every test with penetration > 0."""
         D, _, _, tested = self.depths(kin, body)
         pen = np.where(tested, -D - (self.slack if tolerated else 0.0), -np.inf)
         names = self.test_names
         return [(names[q], float(pen[q])) for q in np.nonzero(pen > 0)[0]]
 
-    def tolerate_overlaps(self, kin, body, margin=0.002):
+    def tolerate_overlaps(self, kin: sk.Kinematics, body: Body, margin: float = 0.002) -> list[tuple[str, float]]:
         """Record the overlaps present in pose ``kin`` (e.g. the rest pose of a generic
         body) as per-test slack ``max(0, -D) + margin`` (only where -D > 0), so that they
         are not penalised.  Returns the list of (test name, slack m) set."""
@@ -471,7 +489,8 @@ class CollisionModel:
         return [(names[q], float(self.slack[q])) for q in np.nonzero(self.slack > 0)[0]]
 
 
-def max_penetration(kin, body, non_adjacent_only=True, model=None):
+def max_penetration(kin: sk.Kinematics, body: Body, non_adjacent_only: bool = True,
+                    model: CollisionModel | None = None) -> tuple[float, tuple[str, str] | None]:
     """Module-level shortcut: ``CollisionModel(body).max_penetration(...)`` without slack.
 
     Returns ``(depth metres >= 0, (name, name) or None)``.

@@ -23,12 +23,23 @@ re-projected:
 
 All values are in [0, 1].
 """
+from __future__ import annotations
+
+import os
+from collections.abc import Collection, Sequence
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import skeleton as sk
 from .joints import TRC_JOINTS
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .body import Body
+    from .cost import Evaluation
 
 #: a camera "sees" a group of cones when at least this many of its rim samples are
 #: visible in the image there (a cone has 2 * n_samples = 16 by default)
@@ -58,7 +69,7 @@ JOINT_SIDES = {
 assert tuple(JOINT_SIDES) == TRC_JOINTS
 
 
-def side_segments(names):
+def side_segments(names: Collection[str]) -> list[int]:
     """Segment indices of ``names`` plus their twist frames (segments without a joint whose
     parent is named)."""
     idx = {sk.SEG[n] for n in names}
@@ -68,7 +79,7 @@ def side_segments(names):
     return sorted(idx)
 
 
-def sample_counts(ev, n_cones, tol_px):
+def sample_counts(ev: Evaluation, n_cones: int, tol_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Per camera and cone: (visible (K, C), near (K, C)) counts of rim samples -- visible
     and inside the image, and of those, within ``tol_px`` of an image contour.
 
@@ -83,7 +94,8 @@ def sample_counts(ev, n_cones, tol_px):
     return vis, near
 
 
-def group_support(vis, near, groups, min_samples=MIN_SAMPLES, min_cameras=MIN_CAMERAS):
+def group_support(vis: np.ndarray, near: np.ndarray, groups: np.ndarray, min_samples: int = MIN_SAMPLES,
+                  min_cameras: int = MIN_CAMERAS) -> np.ndarray:
     """Support (G,) in [0, 1] of G groups of cones: ``groups`` (C, G) 0/1, ``vis`` / ``near``
     (K, C) from :func:`sample_counts`.  Near fraction over all cameras times
     ``min(cameras seeing the group, min_cameras) / min_cameras``."""
@@ -95,7 +107,7 @@ def group_support(vis, near, groups, min_samples=MIN_SAMPLES, min_cameras=MIN_CA
     return frac * np.minimum(cams, min_cameras) / min_cameras
 
 
-def side_groups(body):
+def side_groups(body: Body) -> np.ndarray:
     """(C, 2 J) 0/1: the cones of each joint's two sides (J = 15), side a then side b."""
     return _side_groups(tuple(int(s) for s in body.seg))
 
@@ -109,7 +121,7 @@ def _side_groups(seg):
     return out
 
 
-def frame_confidence(ev, body, tol_px):
+def frame_confidence(ev: Evaluation, body: Body, tol_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Confidence of one frame from its evaluation ``ev`` (``Evaluation`` of the final pose,
     with ``model_cone``) of the cones ``body`` (C cones), near tolerance ``tol_px`` (px).
 
@@ -131,7 +143,7 @@ LIMB_JOINTS = {"l_arm": ("l_elbow", "l_wrist"), "r_arm": ("r_elbow", "r_wrist"),
                "l_leg": ("l_knee", "l_ankle"), "r_leg": ("r_knee", "r_ankle")}
 
 
-def weakest_limb(joint_conf):
+def weakest_limb(joint_conf: ArrayLike) -> tuple[str, float]:
     """The limb the images support least, relative to the others: ``(name, ratio)``, where a
     limb's support is the mean confidence of its joints (:data:`LIMB_JOINTS`) and ``ratio``
     is the weakest limb's support over the median of the other three limbs' (1.0 when they
@@ -148,7 +160,8 @@ def weakest_limb(joint_conf):
 CSV_FILE = "take_confidence.csv"
 
 
-def write_confidence_csv(path, names, conf, fps, first_frame=1, digits=3):
+def write_confidence_csv(path: str | os.PathLike, names: Sequence[str], conf: ArrayLike, fps: float,
+                         first_frame: int = 1, digits: int = 3) -> None:
     """Per-frame joint confidence as CSV: ``frame,time,<name>,...``, one row per frame.
 
     ``conf`` (F, J) in [0, 1], NaN = not evaluated (empty cell).  ``frame`` and ``time`` are
@@ -165,7 +178,7 @@ def write_confidence_csv(path, names, conf, fps, first_frame=1, digits=3):
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def read_confidence_csv(path):
+def read_confidence_csv(path: str | os.PathLike) -> dict[str, Any]:
     """Read :func:`write_confidence_csv`'s file: dict ``names`` (list), ``frames`` (F,) int,
     ``times`` (F,), ``confidence`` (F, J) float (NaN = empty cell)."""
     with open(path, encoding="utf-8") as f:

@@ -12,10 +12,18 @@
   mean over bones and frames.  Convention-free: it does not depend on how either
   skeleton parametrises its rotations.
 """
+from __future__ import annotations
+
+from collections.abc import Collection, Iterable, Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from .confidence import LIMB_JOINTS as LIMB_GROUPS
 from .joints import LIMB_JOINTS, TRC_JOINTS
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 BONES = (("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"), ("r_shoulder", "r_elbow"),
          ("r_elbow", "r_wrist"), ("l_hip", "l_knee"), ("l_knee", "l_ankle"),
@@ -26,7 +34,8 @@ def _idx(names, wanted):
     return [list(names).index(n) for n in wanted]
 
 
-def joint_errors(est, gt, names=TRC_JOINTS, joints=LIMB_JOINTS):
+def joint_errors(est: ArrayLike, gt: ArrayLike, names: Sequence[str] = TRC_JOINTS,
+                 joints: Iterable[str] = LIMB_JOINTS) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame, per-joint errors (F, J) in metres, raw and with each joint's mean offset removed."""
     est, gt = np.asarray(est, float), np.asarray(gt, float)
     ii = _idx(names, joints)
@@ -36,7 +45,8 @@ def joint_errors(est, gt, names=TRC_JOINTS, joints=LIMB_JOINTS):
     return raw, np.linalg.norm(off, axis=-1)
 
 
-def bone_angle_errors(est, gt, names=TRC_JOINTS, bones=BONES):
+def bone_angle_errors(est: ArrayLike, gt: ArrayLike, names: Sequence[str] = TRC_JOINTS,
+                      bones: Iterable[tuple[str, str]] = BONES) -> np.ndarray:
     """(F, B) angle in degrees between estimated and true bone directions."""
     est, gt = np.asarray(est, float), np.asarray(gt, float)
     out = []
@@ -66,7 +76,8 @@ def _segment_distance(p, a, b):
     return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
 
 
-def folded_limbs(est, ref, names=TRC_JOINTS, radius=TRUNK_RADIUS_M, margin=FOLD_MARGIN_M):
+def folded_limbs(est: ArrayLike, ref: ArrayLike, names: Sequence[str] = TRC_JOINTS, radius: float = TRUNK_RADIUS_M,
+                 margin: float = FOLD_MARGIN_M) -> dict[str, list[int]]:
     """Frames where a limb of ``est`` is folded into the trunk: its elbow / wrist (knee /
     ankle) lies within ``radius`` of the estimate's trunk axis (the sacroiliac -> vc7
     segment) while in ``ref`` (the ground truth, or joints triangulated from a keypoint
@@ -89,7 +100,8 @@ def folded_limbs(est, ref, names=TRC_JOINTS, radius=TRUNK_RADIUS_M, margin=FOLD_
     return out
 
 
-def summary(est, gt, lost_frames=(), names=TRC_JOINTS):
+def summary(est: ArrayLike, gt: ArrayLike, lost_frames: Collection[int] = (),
+            names: Sequence[str] = TRC_JOINTS) -> dict[str, Any]:
     """Dict of the figures reported by ``make bench`` and the demo report."""
     raw, off = joint_errors(est, gt, names)
     ang = bone_angle_errors(est, gt, names)

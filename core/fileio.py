@@ -5,17 +5,21 @@ The files and folders get the permissions a plain ``open`` / ``mkdir`` would giv
 (the user's umask; an overwritten file keeps its own), not ``tempfile``'s owner-only ones:
 a studio's take folders are read by other people and machines.
 """
+from __future__ import annotations
+
 import contextlib
 import json
 import os
 import shutil
 import uuid
+from collections.abc import Iterator
+from typing import Any
 
 from .errors import MocapInputError
 
 
 @contextlib.contextmanager
-def atomic_path(path):
+def atomic_path(path: str | os.PathLike) -> Iterator[str]:
     """Yield a temporary path in the target's directory; on success it replaces ``path``.
 
     Use for writers that want a file name (OpenCV, Blender).  On an exception the
@@ -51,7 +55,7 @@ def _new_file(d, prefix, suffix):
     raise FileExistsError(f"no free temporary name in {d}")
 
 
-def make_temp_dir(parent, prefix):
+def make_temp_dir(parent: str | os.PathLike, prefix: str) -> str:
     """A new folder in ``parent`` with the umask's permissions (as ``os.mkdir`` would;
     ``tempfile.mkdtemp`` gives 0700), for outputs put in place later by
     :func:`commit_folder`; returns its path."""
@@ -66,20 +70,20 @@ def make_temp_dir(parent, prefix):
     raise FileExistsError(f"no free temporary folder name in {parent}")
 
 
-def atomic_write_text(path, text, encoding="utf-8"):
+def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding=encoding, newline="\n") as f:
             f.write(text)
 
 
-def atomic_write_bytes(path, data):
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
 
 
-def read_json(path, what="file"):
+def read_json(path: str | os.PathLike, what: str = "file") -> Any:
     """Parse a JSON file; a missing, unreadable or malformed file raises MocapInputError
     naming ``what`` and the path."""
     try:
@@ -91,7 +95,7 @@ def read_json(path, what="file"):
         raise MocapInputError(f"{what} {path} is not valid JSON: {e}") from e
 
 
-def commit_folder(tmp, out):
+def commit_folder(tmp: str | os.PathLike, out: str | os.PathLike) -> None:
     """Put the finished folder ``tmp`` in place of ``out``: a rename when ``out`` does not
     exist; else ``out`` is renamed aside first and removed after (a reader sees the old
     folder, no folder, or the new one: never a mix)."""

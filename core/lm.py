@@ -24,17 +24,31 @@ its samples there and stops when none is left.  No SciPy: ``scipy.optimize.least
 can neither compare a trial step on the residuals of the same subsets, nor redraw them
 between iterations.
 """
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 
 def _sqnorm(r):
     return float(r @ r)
 
 
-def least_squares_lm(fun, x0, *, max_iter=20, max_trials=8, lam0=1e-3, lam_up=4.0, lam_down=3.0,
-                     lam_min=0.0, lam_max=np.inf, lam_up_infeasible=None, diag_shift=0.0,
-                     diag_floor=0.0, ftol=None, ftol_floor=0.0, xtol=None, xtol_rejected=False,
-                     stop_on_failure=True, propose=None, on_iteration=None, sqnorm=None):
+def least_squares_lm(fun: Callable[[np.ndarray, bool],
+                                   tuple[np.ndarray | None, np.ndarray | Callable[[], np.ndarray] | None]],
+                     x0: ArrayLike, *, max_iter: int = 20, max_trials: int = 8, lam0: float = 1e-3,
+                     lam_up: float = 4.0, lam_down: float = 3.0, lam_min: float = 0.0, lam_max: float = np.inf,
+                     lam_up_infeasible: float | None = None, diag_shift: float = 0.0, diag_floor: float = 0.0,
+                     ftol: float | None = None, ftol_floor: float = 0.0, xtol: float | None = None,
+                     xtol_rejected: bool = False, stop_on_failure: bool = True,
+                     propose: Callable[[np.ndarray, np.ndarray], np.ndarray | None] | None = None,
+                     on_iteration: Callable[[np.ndarray], bool | None] | None = None,
+                     sqnorm: Callable[[np.ndarray], float] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """Levenberg-Marquardt on ``f(x) = |r(x)|^2`` with Marquardt's diagonal scaling.
 
     Each iteration (at most ``max_iter``): ``on_iteration(x)``, if given (it may change what

@@ -30,9 +30,16 @@ relative to a reference root ``(R_ref, t_ref)``: ``t = t_ref + dt`` and
 ``R = expm([w]x) @ R_ref`` (a world-frame rotation vector), so the root never meets
 gimbal lock.  :class:`Pose` stores the absolute root (R, t) and the 38 joint angles.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: (name, parent name, dof axes, H-Anim joint at the segment origin)
 SEGMENTS = (
@@ -115,7 +122,7 @@ ANCESTOR_MASK = _ancestor_mask()
 
 # ----------------------------------------------------------------------------- rotations
 
-def rot_axis(axis, angle):
+def rot_axis(axis: int, angle: float) -> np.ndarray:
     """Rotation matrix (3, 3) about coordinate axis 0/1/2 by ``angle`` radians."""
     c, s = np.cos(angle), np.sin(angle)
     if axis == 0:
@@ -125,7 +132,7 @@ def rot_axis(axis, angle):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def skew(w):
+def skew(w: ArrayLike) -> np.ndarray:
     """[w]x for w (..., 3) -> (..., 3, 3)."""
     w = np.asarray(w, dtype=float)
     z = np.zeros(w.shape[:-1])
@@ -135,7 +142,7 @@ def skew(w):
         np.stack([-w[..., 1], w[..., 0], z], -1)], -2)
 
 
-def expm_so3(w):
+def expm_so3(w: ArrayLike) -> np.ndarray:
     """Rodrigues: rotation matrix of the rotation vector ``w`` (3,)."""
     w = np.asarray(w, dtype=float)
     th = np.linalg.norm(w)
@@ -145,7 +152,7 @@ def expm_so3(w):
     return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th ** 2 * K @ K
 
 
-def logm_so3(R):
+def logm_so3(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of a rotation matrix (inverse of :func:`expm_so3`)."""
     c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
     th = np.arccos(c)
@@ -164,7 +171,7 @@ def logm_so3(R):
     return th / (2 * np.sin(th)) * v
 
 
-def so3_left_jacobian(w):
+def so3_left_jacobian(w: ArrayLike) -> np.ndarray:
     """Left Jacobian J_l(w) (3, 3): the world angular velocity of ``expm([w]) R0`` is
     ``J_l(w) @ dw``."""
     w = np.asarray(w, dtype=float)
@@ -176,7 +183,7 @@ def so3_left_jacobian(w):
             + (th - np.sin(th)) / th ** 3 * K @ K)
 
 
-def frame_from_zx(z, x):
+def frame_from_zx(z: ArrayLike, x: ArrayLike) -> np.ndarray:
     """Rotation whose columns are (x', y', z) with z given and x' = x made orthogonal."""
     z = np.asarray(z, float)
     z = z / np.linalg.norm(z)
@@ -188,7 +195,7 @@ def frame_from_zx(z, x):
 
 # ----------------------------------------------------------------------------- proportions
 
-def generic_lengths(height=1.75):
+def generic_lengths(height: float = 1.75) -> dict[str, float]:
     """Generic adult proportions (metres) scaled to ``height`` (standing, floor to head top).
 
     Keys: see :func:`rest_joint_positions`.  Ratios from standard anthropometric tables
@@ -208,7 +215,7 @@ def generic_lengths(height=1.75):
     return {k: v * s for k, v in L.items()}
 
 
-def rest_joint_positions(L):
+def rest_joint_positions(L: Mapping[str, float]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Rest-pose positions (pelvis origin at 0) of every segment origin and end site.
 
     Returns ``(origins (N_SEG, 3), ends dict name -> (3,))`` in the pelvis frame, which
@@ -238,7 +245,7 @@ def rest_joint_positions(L):
     return np.array([P[n] for n in SEGMENT_NAMES], dtype=float), ends
 
 
-def rest_orientations(origins, ends):
+def rest_orientations(origins: np.ndarray, ends: Mapping[str, np.ndarray]) -> np.ndarray:
     """World orientation (N_SEG, 3, 3) of every segment frame in the rest pose."""
     W = np.zeros((N_SEG, 3, 3))
     up, down, right = np.array([0, 0, 1.0]), np.array([0, 0, -1.0]), np.array([1.0, 0, 0])
@@ -272,16 +279,16 @@ class Skeleton:
     rest_W : (N_SEG, 3, 3) rest-pose world orientations
     end_offsets : dict segment index -> (3,) end site in that segment's frame
     """
-    lengths: dict
+    lengths: dict[str, float]
     offsets: np.ndarray = field(repr=False)
     R0: np.ndarray = field(repr=False)
     seg_length: np.ndarray = field(repr=False)
     rest_origins: np.ndarray = field(repr=False)
     rest_W: np.ndarray = field(repr=False)
-    end_offsets: dict = field(repr=False)
+    end_offsets: dict[int, np.ndarray] = field(repr=False)
 
     @classmethod
-    def from_lengths(cls, lengths):
+    def from_lengths(cls, lengths: Mapping[str, float]) -> Skeleton:
         L = dict(generic_lengths())
         L.update(lengths)
         origins, ends = rest_joint_positions(L)
@@ -311,7 +318,7 @@ class Skeleton:
         return cls(L, offsets, R0, seg_len, origins, W, end_offsets)
 
     @classmethod
-    def generic(cls, height=1.75):
+    def generic(cls, height: float = 1.75) -> Skeleton:
         return cls.from_lengths(generic_lengths(height))
 
 
@@ -328,22 +335,22 @@ class Pose:
     angles: np.ndarray
 
     @classmethod
-    def rest(cls, root_t=(0, 0, 0.93), yaw=0.0):
+    def rest(cls, root_t: ArrayLike = (0, 0, 0.93), yaw: float = 0.0) -> Pose:
         return cls(rot_axis(2, yaw), np.asarray(root_t, float), np.zeros(N_ANGLES))
 
-    def copy(self):
+    def copy(self) -> Pose:
         return Pose(self.root_R.copy(), self.root_t.copy(), self.angles.copy())
 
-    def apply(self, x):
+    def apply(self, x: np.ndarray) -> Pose:
         """Pose for the relative parameter vector ``x`` (44,) (see module docstring)."""
         return Pose(expm_so3(x[3:6]) @ self.root_R, self.root_t + x[:3], self.angles + x[6:])
 
-    def as_vector(self):
+    def as_vector(self) -> np.ndarray:
         """(44,) absolute vector [t, rotvec(R), angles] for storage and prediction."""
         return np.concatenate([self.root_t, logm_so3(self.root_R), self.angles])
 
     @classmethod
-    def from_vector(cls, v):
+    def from_vector(cls, v: ArrayLike) -> Pose:
         v = np.asarray(v, float)
         return cls(expm_so3(v[3:6]), v[:3].copy(), v[6:].copy())
 
@@ -364,7 +371,7 @@ class Kinematics:
     axes: np.ndarray
     points: np.ndarray
 
-    def point_jacobian(self, P, seg):
+    def point_jacobian(self, P: ArrayLike, seg: ArrayLike) -> np.ndarray:
         """Derivative of world points rigidly attached to segments.
 
         P (N, 3) world points, seg (N,) segment index of each -> (N, 3, N_DOF) dP/dx.
@@ -376,7 +383,7 @@ class Kinematics:
         d *= mask[:, :, None]
         return d.transpose(0, 2, 1)
 
-    def segment_twists(self, seg):
+    def segment_twists(self, seg: ArrayLike) -> np.ndarray:
         """Spatial twists (omega; v) of segments: seg (N,) -> (N, 6, N_DOF).
 
         The velocity of a world point p moving with the segment is omega x p + v.
@@ -391,7 +398,7 @@ class Kinematics:
         return T * mask
 
 
-def forward_kinematics(skel, pose, x=None):
+def forward_kinematics(skel: Skeleton, pose: Pose, x: np.ndarray | None = None) -> Kinematics:
     """Forward kinematics of ``pose`` (optionally displaced by the relative vector ``x``).
 
     Returns a :class:`Kinematics`.  The rotation axes are those of ``d/dx`` at ``x``:
@@ -428,11 +435,11 @@ def forward_kinematics(skel, pose, x=None):
     return Kinematics(R, o, axes, points)
 
 
-def joint_positions(skel, kin, names):
+def joint_positions(skel: Skeleton, kin: Kinematics, names: Iterable[str]) -> np.ndarray:
     """World positions (len(names), 3) of H-Anim joints (segment origins)."""
     return np.array([kin.o[JOINT_SEGMENT[n]] for n in names])
 
 
-def end_positions(skel, kin):
+def end_positions(skel: Skeleton, kin: Kinematics) -> dict[str, np.ndarray]:
     """World positions of the end sites: dict END_SITES name -> (3,)."""
     return {END_SITES[SEGMENT_NAMES[i]]: kin.o[i] + kin.R[i] @ e for i, e in skel.end_offsets.items()}

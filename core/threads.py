@@ -10,7 +10,10 @@ evaluations with two BLAS threads against 0.07 s with one (docs/benchmarks.md,
 thread for a block, with threadpoolctl, which finds them whatever NumPy was built with
 (OpenBLAS, MKL, BLIS; Blender's own NumPy included), and restores them after.
 """
+from __future__ import annotations
+
 import contextlib
+from collections.abc import Iterator
 
 try:
     from threadpoolctl import threadpool_limits
@@ -19,7 +22,7 @@ except ImportError:           # not installed: BLAS keeps its threads
 
 
 @contextlib.contextmanager
-def one_blas_thread():
+def one_blas_thread() -> Iterator[bool]:
     """Context: every BLAS library of the process on one thread inside the block (the
     setting is process-wide: other threads' BLAS calls too). Yields True when the limit
     was set, False when threadpoolctl is missing."""

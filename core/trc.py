@@ -12,15 +12,23 @@ Layout written (and expected when reading)::
 
 An empty cell is a missing marker (NaN in memory).
 """
+from __future__ import annotations
+
 import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import MocapInputError
 from .fileio import atomic_write_text
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
-def write_trc(path, names, positions, fps, first_frame=1, units="m"):
+
+def write_trc(path: str | os.PathLike, names: Sequence[str], positions: ArrayLike, fps: float, first_frame: int = 1,
+              units: str = "m") -> None:
     """Write marker trajectories.
 
     Parameters
@@ -55,7 +63,7 @@ def write_trc(path, names, positions, fps, first_frame=1, units="m"):
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def read_trc(path):
+def read_trc(path: str | os.PathLike) -> dict[str, Any]:
     """Read a TRC file.
 
     Returns

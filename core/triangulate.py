@@ -8,10 +8,20 @@ through the full camera model (distortion included, analytic Jacobian of
 
 Units: metres (world), pixels (image, (0, 0) = centre of the top-left pixel).
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .errors import MocapInputError
 from .lm import least_squares_lm
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
 
 
 def _projection_matrix(cam):
@@ -19,7 +29,7 @@ def _projection_matrix(cam):
     return cam.K @ np.hstack([cam.R, cam.t.reshape(3, 1)])
 
 
-def dlt(P_list, uv_list):
+def dlt(P_list: Iterable[np.ndarray], uv_list: ArrayLike) -> np.ndarray:
     """Linear (DLT) triangulation of one point.
 
     P_list : sequence of (3, 4) projection matrices; uv_list : (V, 2) ideal pinhole pixels.
@@ -36,7 +46,8 @@ def dlt(P_list, uv_list):
     return X[:3] / X[3]
 
 
-def refine_point(cams, uv, X0, iters=15):
+def refine_point(cams: Sequence[Camera], uv: ArrayLike, X0: ArrayLike,
+                 iters: int = 15) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton (Levenberg damping) on the reprojection error of one point.
 
     cams : V cameras, uv (V, 2) observed (distorted) pixels, X0 (3,) start.
@@ -64,7 +75,7 @@ def refine_point(cams, uv, X0, iters=15):
     return X, r.reshape(-1, 2)
 
 
-def triangulate_point(cams, uv, refine=True):
+def triangulate_point(cams: Sequence[Camera], uv: ArrayLike, refine: bool = True) -> tuple[np.ndarray, float]:
     """One point seen in >= 2 cameras: cams (V,), uv (V, 2) distorted pixels.
 
     Returns (X (3,) metres, rms reprojection error in pixels).  Raises MocapInputError
@@ -86,7 +97,9 @@ def triangulate_point(cams, uv, refine=True):
     return X, float(np.sqrt(np.mean(np.sum(r ** 2, axis=1))))
 
 
-def triangulate_joints(cameras, marks, refine=True, return_rms=False):
+def triangulate_joints(cameras: Iterable[Camera], marks: Mapping[str, Mapping[str, Sequence[float]]],
+                       refine: bool = True, return_rms: bool = False,
+                       ) -> dict[str, np.ndarray] | tuple[dict[str, np.ndarray], dict[str, float]]:
     """Triangulate joint marks.
 
     Parameters
