@@ -22,7 +22,11 @@ camera's terms are normalised by its sample count so that cameras weigh the same
 whatever the actor's size in them.  Default weights were chosen by measurement on the
 studio takes (see docs/benchmarks.md); the thesis leaves them open.
 """
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +34,13 @@ from . import rims as rm
 from . import skeleton as sk
 from .features import bilinear
 from .lm import least_squares_lm
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .body import Body
+    from .camera import Camera
+    from .collisions import CollisionModel
 
 
 @dataclass
@@ -57,16 +68,16 @@ class CostConfig:
     w_bounds: float = 3.0         #: per radian outside SOFT_BOUNDS_DEG
     #: weak pull of these segments' angles toward the upright rest pose (per radian): the
     #: trunk leans little, clavicles and twists are weakly observed.  0 disables.
-    rest_prior: dict = field(default_factory=lambda: {
+    rest_prior: dict[str, float] = field(default_factory=lambda: {
         "abdomen": 1.0, "thorax": 1.0, "l_clavicle": 1.0, "r_clavicle": 1.0,
         "l_upper_arm_twist": 0.3, "r_upper_arm_twist": 0.3, "l_thigh_twist": 0.3, "r_thigh_twist": 0.3})
     robust_px: float = 6.0        #: Cauchy scale of the distances (px); 0 = plain least squares
     #: weight of the model -> image samples of cones that rigid cones model poorly
-    cone_weights: dict = field(default_factory=lambda: {
+    cone_weights: dict[str, float] = field(default_factory=lambda: {
         "l_hand": 0.3, "r_hand": 0.3, "l_foot": 0.4, "r_foot": 0.4, "head": 0.6,
         "l_fingers": 0.2, "r_fingers": 0.2})
     #: prior weight multipliers per segment (DOFs the images constrain weakly)
-    prior_scale: dict = field(default_factory=lambda: {
+    prior_scale: dict[str, float] = field(default_factory=lambda: {
         "abdomen": 4.0, "l_clavicle": 8.0, "r_clavicle": 8.0, "l_hand": 3.0, "r_hand": 3.0,
         "l_foot": 3.0, "r_foot": 3.0, "l_upper_arm_twist": 2.0, "r_upper_arm_twist": 2.0,
         "l_thigh_twist": 2.0, "r_thigh_twist": 2.0, "neck": 2.0, "head": 1.5})
@@ -75,25 +86,26 @@ class CostConfig:
 @dataclass
 class CameraObs:
     """What the cost needs of one camera at one frame."""
-    cam: object                   #: core.camera.Camera
+    cam: Camera                   #: core.camera.Camera
     dmap: np.ndarray              #: (H, W) float32 chamfer map, px
     edge_points: np.ndarray       #: (M, 2) image edge points for the image -> model term
-    sil: np.ndarray = None        #: (H, W) bool silhouette (reports, sizing)
-    contour_points: np.ndarray = None  #: (K, 2) silhouette boundary points (image -> model term)
-    outside_map: np.ndarray = None     #: (H, W) float32 distance to the silhouette (0 inside), px
+    sil: np.ndarray | None = None  #: (H, W) bool silhouette (reports, sizing)
+    contour_points: np.ndarray | None = None  #: (K, 2) silhouette boundary points (image -> model term)
+    outside_map: np.ndarray | None = None  #: (H, W) float32 distance to the silhouette (0 inside), px
     #: (n,) index in ``contour_points`` where each closed outline starts (None: one outline)
-    contour_starts: np.ndarray = None
+    contour_starts: np.ndarray | None = None
 
 
 @dataclass
 class Evaluation:
     r: np.ndarray
-    J: np.ndarray = None
+    J: np.ndarray | None = None
     n_visible: int = 0
-    model_dist: list = field(default_factory=list)   #: per camera: D at visible samples (px)
-    model_cone: list = field(default_factory=list)   #: per camera: cone index of each ``model_dist`` entry
-    projected: list = field(default_factory=list)    #: per camera: (uv (C,2,N,2), visible (C,2,N))
-    unexplained_m: float = None   #: set by core.tracker.Tracker.evaluate (FrameResult.unexplained_m)
+    model_dist: list[np.ndarray] = field(default_factory=list)   #: per camera: D at visible samples (px)
+    model_cone: list[np.ndarray] = field(default_factory=list)   #: per camera: cone index of each ``model_dist`` entry
+    #: per camera: (uv (C,2,N,2), visible (C,2,N))
+    projected: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    unexplained_m: float | None = None  #: set by core.tracker.Tracker.evaluate (FrameResult.unexplained_m)
 
 
 @dataclass
@@ -122,7 +134,8 @@ class _CamGeometry:
     g_outside: np.ndarray = None
 
 
-def visible_rim_samples(R, o, body, cam, n):
+def visible_rim_samples(R: np.ndarray, o: np.ndarray, body: Body, cam: Camera,
+                        n: int) -> tuple[rm.Rims, np.ndarray, np.ndarray]:
     """Rim samples of every cone in ``cam`` and their visibility.
 
     R (C,3,3), o (C,3) cone frames in world.  Returns (Rims, P (C*2*n, 3) world points,
@@ -132,7 +145,8 @@ def visible_rim_samples(R, o, body, cam, n):
     return visible_rim_samples_all(R, o, body, [cam], n)[0]
 
 
-def visible_rim_samples_all(R, o, body, cams, n):
+def visible_rim_samples_all(R: np.ndarray, o: np.ndarray, body: Body, cams: Sequence[Camera],
+                            n: int) -> list[tuple[rm.Rims, np.ndarray, np.ndarray]]:
     """:func:`visible_rim_samples` for several cameras at once (one rim and one occlusion
     computation for all of them): a list of (Rims, P, vis), one per camera of ``cams``."""
     if not len(cams):
@@ -181,7 +195,7 @@ SOFT_BOUNDS_DEG = {
 }
 
 
-def soft_bounds():
+def soft_bounds() -> tuple[np.ndarray, np.ndarray]:
     lo = np.full(sk.N_ANGLES, -np.inf)
     hi = np.full(sk.N_ANGLES, np.inf)
     for n, (a, b) in SOFT_BOUNDS_DEG.items():
@@ -190,7 +204,8 @@ def soft_bounds():
     return lo, hi
 
 
-def bounds_excess(angles, lo=None, hi=None):
+def bounds_excess(angles: np.ndarray, lo: np.ndarray | None = None,
+                  hi: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How far (radians) each joint angle (N_ANGLES,) lies above / below its soft bounds:
     ``(over, under)``, both >= 0.  ``lo``, ``hi`` default to :func:`soft_bounds`."""
     if lo is None or hi is None:
@@ -198,7 +213,7 @@ def bounds_excess(angles, lo=None, hi=None):
     return np.maximum(angles - hi, 0.0), np.maximum(lo - angles, 0.0)
 
 
-def robust(d, scale):
+def robust(d: ArrayLike, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Cauchy-robust residual of non-negative distances: r = s sqrt(log(1 + (d/s)^2)).
 
     Returns (r, dr/dd).  r ~ d for d << s; far outliers (clothing edges, clutter,
@@ -217,7 +232,9 @@ def robust(d, scale):
 class ChamferCost:
     """Residuals and Jacobian of the contour distance for one frame."""
 
-    def __init__(self, skel, body, obs, config=None, prior=None, prior_weight_mask=None, collisions=None):
+    def __init__(self, skel: sk.Skeleton, body: Body, obs: Sequence[CameraObs], config: CostConfig | None = None,
+                 prior: ArrayLike | None = None, prior_weight_mask: ArrayLike | None = None,
+                 collisions: CollisionModel | None = None) -> None:
         self.skel, self.body, self.obs = skel, body, obs
         self.cfg = config or CostConfig()
         self.prior = np.zeros(sk.N_DOF) if prior is None else np.asarray(prior, float)
@@ -238,13 +255,13 @@ class ChamferCost:
         #: per camera, the chamfer map's largest value: the distance of samples off the image
         self._dmap_max = [float(ob.dmap.max()) if ob.dmap.size else 0.0 for ob in obs]
 
-    def set_joint_targets(self, joints, weight):
+    def set_joint_targets(self, joints: Mapping[str, ArrayLike], weight: float) -> None:
         """Pull joints (dict H-Anim name -> (3,) metres) toward given positions, ``weight`` per metre."""
         names = [n for n in joints if n in sk.JOINT_SEGMENT]
         self.joint_targets = (np.array([sk.JOINT_SEGMENT[n] for n in names]),
                               np.array([joints[n] for n in names], float), weight / np.sqrt(max(len(names), 1)))
 
-    def set_point_targets(self, segs, local, targets, weights):
+    def set_point_targets(self, segs: ArrayLike, local: ArrayLike, targets: ArrayLike, weights: ArrayLike) -> None:
         """Pull points fixed in segments toward 3-D targets (the particle filters' coupling,
         docs/method.md §10): residual ``w_t (O_t - E_t)`` with O_t = segment origin + R local_t.
 
@@ -257,7 +274,7 @@ class ChamferCost:
         self.point_targets = (segs, np.asarray(local, float).reshape(-1, 3),
                               np.asarray(targets, float).reshape(-1, 3), np.asarray(weights, float).reshape(-1))
 
-    def draw_subsets(self, rng):
+    def draw_subsets(self, rng: np.random.Generator) -> None:
         """Draw the random image-point subsets (re-drawn each LM iteration): per camera a
         list of (points (M, 2), weight, cap)."""
         cfg = self.cfg
@@ -328,7 +345,7 @@ class ChamferCost:
         self._geo = (key, geo)
         return geo
 
-    def __call__(self, pose, x, jac=True, keep_projection=False):
+    def __call__(self, pose: sk.Pose, x: np.ndarray, jac: bool = True, keep_projection: bool = False) -> Evaluation:
         """The residuals ``ev.r`` (m,) at ``pose`` displaced by ``x`` (44,), and with ``jac``
         their Jacobian ``ev.J`` (m, 44); an :class:`Evaluation`."""
         cfg, body = self.cfg, self.body
@@ -455,8 +472,9 @@ class ChamferCost:
         return r, J
 
 
-def levenberg_marquardt(cost, pose, free, x0=None, max_iter=20, rng=None, tol=1e-4, lam0=1e-3,
-                        redraw=True):
+def levenberg_marquardt(cost: ChamferCost, pose: sk.Pose, free: np.ndarray, x0: ArrayLike | None = None,
+                        max_iter: int = 20, rng: np.random.Generator | None = None, tol: float = 1e-4,
+                        lam0: float = 1e-3, redraw: bool = True) -> tuple[np.ndarray, dict[str, Any]]:
     """Minimise ``|cost(pose, x).r|^2`` over the DOFs ``free`` (bool (44,)).
 
     LM with Marquardt's diagonal scaling (:func:`core.lm.least_squares_lm`) so that the

@@ -80,12 +80,19 @@ boundary), max_dist), exact Euclidean (cv2.DIST_MASK_PRECISE).  Edges are points
 pixels, so its distance is the pixel-centre distance to the nearest pixel of the
 other label minus 0.5.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from .errors import MocapInputError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 _LOG_U = -3.0 * np.log(256.0)  # uniform foreground colour density
 
@@ -113,10 +120,10 @@ class BackgroundModel:
     ``weights`` (K, H, W) float32.
     """
 
-    def __init__(self, n_components=2, sigma_floor=4.0, shadow_range=(0.4, 1.15),
-                 shadow_prior=0.5, fg_prior=0.5, n_iter=8, min_weight=0.2,
-                 shadow_texture=True, texture_radius=4, texture_min_std=1.5, ncc_range=(0.3, 0.7),
-                 texture_noise_factor=1.5):
+    def __init__(self, n_components: int = 2, sigma_floor: float = 4.0, shadow_range: Sequence[float] = (0.4, 1.15),
+                 shadow_prior: float = 0.5, fg_prior: float = 0.5, n_iter: int = 8, min_weight: float = 0.2,
+                 shadow_texture: bool = True, texture_radius: int = 4, texture_min_std: float = 1.5,
+                 ncc_range: Sequence[float] = (0.3, 0.7), texture_noise_factor: float = 1.5) -> None:
         self.n_components = int(n_components)
         self.sigma_floor = float(sigma_floor)
         self.shadow_range = (float(shadow_range[0]), float(shadow_range[1]))
@@ -135,10 +142,10 @@ class BackgroundModel:
         self._cache = None
 
     @property
-    def size(self):
+    def size(self) -> tuple[int, int] | None:
         return None if self.means is None else (self.means.shape[2], self.means.shape[1])
 
-    def fit(self, frames):
+    def fit(self, frames: Iterable[np.ndarray]) -> BackgroundModel:
         """Learn the model from empty-plate frames: iterable of uint8 (H, W, 3) BGR."""
         frames = [_as_bgr(f, "background plate") for f in frames]
         if not frames:
@@ -227,7 +234,8 @@ class BackgroundModel:
             wt /= wt.sum(0, keepdims=True)
         return mu, var, wt
 
-    def foreground_probability(self, img, direct=False):
+    def foreground_probability(self, img: np.ndarray,
+                               direct: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """P(actor | colour) per pixel: float32 (H, W) in [0, 1] (module docstring).
 
         ``direct``: also return the same posterior with the background explaining a pixel
@@ -279,7 +287,7 @@ class BackgroundModel:
             return (u / pbg).astype(np.float32), (u / pdir).astype(np.float32)
         return (u / pbg).astype(np.float32)
 
-    def shadow_plausibility(self, img):
+    def shadow_plausibility(self, img: np.ndarray) -> np.ndarray:
         """float32 (H, W) in [0, 1]: does the background's texture survive in ``img``?
 
         1 = as in a shadow (texture kept, or too faint to tell), 0 = hidden (the actor).
@@ -465,8 +473,10 @@ def _clean_up_box(res, shape, box, min_area, attach, down, prob=None):
     return out
 
 
-def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, band=8,
-               half_res_above=60000, iterations=1, prob=None, attach=None, down=(0.0, 1.0)):
+def silhouette(img: np.ndarray, bg: BackgroundModel | None, refine: bool = True, threshold: float = 0.5,
+               min_area: int | None = None, margin: int = 16, band: int = 8, half_res_above: int = 60000,
+               iterations: int = 1, prob: ArrayLike | None = None, attach: int | None = None,
+               down: ArrayLike | None = (0.0, 1.0)) -> np.ndarray:
     """Actor silhouette: bool (H, W).
 
     img: uint8 (H, W, 3) BGR; bg: fitted BackgroundModel (or None if ``prob`` is
@@ -518,8 +528,10 @@ def silhouette(img, bg, refine=True, threshold=0.5, min_area=None, margin=16, ba
     return _clean_up_box(res, (H, W), (y0, y1, x0, x1), min_area, attach, down, prob=pc)
 
 
-def prior_silhouette(img, prior, prob=None, band=None, threshold=0.5, max_px=60000, iterations=2,
-                     min_area=None, attach=None, down=(0.0, 1.0), sure=False, prob_direct=None):
+def prior_silhouette(img: np.ndarray, prior: ArrayLike, prob: ArrayLike | None = None, band: int | None = None,
+                     threshold: float = 0.5, max_px: int = 60000, iterations: int = 2, min_area: int | None = None,
+                     attach: int | None = None, down: ArrayLike | None = (0.0, 1.0), sure: bool = False,
+                     prob_direct: ArrayLike | None = None) -> np.ndarray:
     """Actor silhouette from the model's expected projection, the background model and
     the image's colours: bool (H, W).
 
@@ -676,7 +688,7 @@ def _nms_hysteresis(s, theta_g, lo, hi, mask=None):
     return e
 
 
-def edge_strength(img, sigma=1.0, rho=0.5):
+def edge_strength(img: ArrayLike, sigma: float = 1.0, rho: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The colour structure tensor's edge strength sqrt(lambda_max) and gradient-axis angle,
     and the edge tangent's orientation in [0, pi): what :func:`color_edges` computes before
     its thresholds and mask.  Returns (s, theta_g, orientation), float32 (H, W) each."""
@@ -689,7 +701,9 @@ def edge_strength(img, sigma=1.0, rho=0.5):
     return s, theta_g, orientation.astype(np.float32)
 
 
-def color_edges(img, sigma=1.0, low=4.0, high=10.0, mask=None, rho=0.5, relative=False, strength=None):
+def color_edges(img: ArrayLike, sigma: float = 1.0, low: float = 4.0, high: float = 10.0,
+                mask: ArrayLike | None = None, rho: float = 0.5, relative: bool = False,
+                strength: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Colour Canny edges from the multi-channel structure tensor (module docstring).
 
     img: uint8 (H, W, 3) BGR (a (H, W) grey image also works); sigma: smoothing,
@@ -725,7 +739,7 @@ def _dt_to_zero(nonzero_mask, max_dist):
     return np.minimum(d, np.float32(max_dist), out=d)
 
 
-def silhouette_boundary_distance(sil, max_dist=50.0):
+def silhouette_boundary_distance(sil: ArrayLike, max_dist: float = 50.0) -> np.ndarray:
     """Distance (px) from each pixel centre to the boundary of the silhouette
     (the staircase between fg and bg pixels), truncated at max_dist: float32 (H, W)."""
     sil = np.asarray(sil, bool)
@@ -750,7 +764,7 @@ def silhouette_boundary_distance(sil, max_dist=50.0):
     return out
 
 
-def chamfer_map(edges, sil, max_dist=50.0):
+def chamfer_map(edges: ArrayLike | None, sil: ArrayLike | None, max_dist: float = 50.0) -> np.ndarray:
     """D = min(DT(edges), max_dist) + min(DT(boundary of sil), max_dist), float32 (H, W)
     in pixels (docs/method.md §6.1).  edges, sil: bool (H, W); either may be None (term omitted)."""
     out = None
@@ -766,7 +780,7 @@ def chamfer_map(edges, sil, max_dist=50.0):
 
 
 # --------------------------------------------------------------------------- bilinear
-def bilinear(m, uv):
+def bilinear(m: ArrayLike, uv: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear read of a float map with its exact derivative.
 
     m: (H, W) array; uv: (N, 2) pixel coordinates (u = column, v = row, (0, 0) =
@@ -821,7 +835,7 @@ class FrameFeatures:
     orientation: np.ndarray
     edge_points: np.ndarray
     dmap: np.ndarray
-    probability: np.ndarray = None
+    probability: np.ndarray | None = None
 
 
 @dataclass
@@ -831,12 +845,13 @@ class ImageCues:
     (``BackgroundModel.foreground_probability(direct=True)``'s second map), and the edge
     strength (:func:`edge_strength`'s triple).  Computing them does not need the body
     model's projection, so the tracker computes the next frame's while it fits this one."""
-    prob: np.ndarray = None
-    direct: np.ndarray = None
-    strength: tuple = None
+    prob: np.ndarray | None = None
+    direct: np.ndarray | None = None
+    strength: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
-def image_cues(img, bg, prior=True, person_prob=None, sigma=1.0, rho=0.5):
+def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, person_prob: ArrayLike | None = None,
+               sigma: float = 1.0, rho: float = 0.5) -> ImageCues:
     """:class:`ImageCues` of one camera image, as :func:`compute_features` uses them: the
     foreground probability is the person segmenter's ``person_prob`` where no empty plate
     was given, else the background model's (with its direct-only map when ``prior``, the
@@ -862,9 +877,11 @@ def image_cues(img, bg, prior=True, person_prob=None, sigma=1.0, rho=0.5):
     return ImageCues(prob, direct, edge_strength(img, sigma, rho))
 
 
-def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
-                     max_dist=50.0, refine=True, sil=None, down=(0.0, 1.0), prior=None, person_prob=None,
-                     cues=None):
+def compute_features(img: np.ndarray, bg: BackgroundModel | None, edge_mask_dilate: int = 7, sigma: float = 1.0,
+                     low: float = 4.0, high: float = 10.0, max_dist: float = 50.0, refine: bool = True,
+                     sil: ArrayLike | None = None, down: ArrayLike | None = (0.0, 1.0),
+                     prior: np.ndarray | None = None, person_prob: ArrayLike | None = None,
+                     cues: ImageCues | None = None) -> FrameFeatures:
     """Silhouette, colour edges masked by the silhouette dilated by
     ``edge_mask_dilate`` px (0: no mask), and the chamfer map of one camera image.
 
@@ -911,8 +928,9 @@ def compute_features(img, bg, edge_mask_dilate=7, sigma=1.0, low=4.0, high=10.0,
 
 
 # --------------------------------------------------------------------------- oriented edges
-def oriented_kernel(length, angle, sigma_along=None, sigma_across=2.0, extent_along=2.5,
-                    extent_across=3.5):
+def oriented_kernel(length: float, angle: float, sigma_along: float | None = None, sigma_across: float = 2.0,
+                    extent_along: float = 2.5, extent_across: float = 3.5,
+                    ) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
     """Anisotropic Gaussian-derivative kernel for a segment of ``length`` px at
     ``angle`` (rad, direction t = (cos a, sin a) in (u, v)).
 
@@ -953,8 +971,9 @@ def _shift(a, du, dv):
                           borderMode=cv2.BORDER_REPLICATE)
 
 
-def oriented_edges(img, segments, sigma_across=2.0, angle_tol_deg=20.0, low=1.5, high=4.0,
-                   band=None, sigma_along=None, return_strength=False):
+def oriented_edges(img: np.ndarray, segments: ArrayLike, sigma_across: float = 2.0, angle_tol_deg: float = 20.0,
+                   low: float = 1.5, high: float = 4.0, band: float | None = None, sigma_along: float | None = None,
+                   return_strength: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Model-based oriented edges (docs/method.md §5.3, thesis §5.1.2.3).
 
     img: uint8 (H, W, 3) BGR; segments: (S, 2, 2) pixel coordinates [[u0, v0],

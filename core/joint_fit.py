@@ -11,11 +11,19 @@ Used by the tracker's start from joints (core.pipeline), the joint-based sizing
 were defined in ``core.tracker`` first, which still imports them (``from .tracker import
 fit_pose_to_joints`` keeps working).
 """
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import skeleton as sk
 from .joints import REQUIRED_INIT_JOINTS
 from .lm import least_squares_lm
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 
 def _mean_len(J, a, b):
@@ -24,7 +32,7 @@ def _mean_len(J, a, b):
     return float(np.mean(ds)) if ds else None
 
 
-def fit_skeleton_to_joints(joints, height=None):
+def fit_skeleton_to_joints(joints: Mapping[str, ArrayLike], height: float | None = None) -> sk.Skeleton:
     """Segment lengths from 3-D joint centres (dict name -> (3,), metres).
 
     Lengths that the joints do not determine (head, hands, feet) scale with the
@@ -71,7 +79,7 @@ def fit_skeleton_to_joints(joints, height=None):
 MEASURED_LENGTHS = ("thigh", "shin", "upper_arm", "forearm", "hip_width", "shoulder_width")
 
 
-def length_mismatch(skel, joints):
+def length_mismatch(skel: sk.Skeleton, joints: Mapping[str, ArrayLike]) -> float:
     """Median relative difference between ``skel``'s lengths and those the joint centres
     measure (:data:`MEASURED_LENGTHS`, of :func:`fit_skeleton_to_joints`): about 0.03 for
     joints marked on the actor the skeleton was sized on, 0.15 for another build."""
@@ -80,7 +88,7 @@ def length_mismatch(skel, joints):
     return float(np.median(d)) if d else 0.0
 
 
-def root_from_joints(joints):
+def root_from_joints(joints: Mapping[str, ArrayLike]) -> tuple[np.ndarray, np.ndarray]:
     """Root (R, t) from hips and shoulders: x to the actor's right, z up the trunk."""
     lh, rh = np.asarray(joints["l_hip"], float), np.asarray(joints["r_hip"], float)
     ls, rs = np.asarray(joints["l_shoulder"], float), np.asarray(joints["r_shoulder"], float)
@@ -90,7 +98,8 @@ def root_from_joints(joints):
     return sk.frame_from_zx(z, x), t
 
 
-def fit_pose_to_joints(skel, joints, pose0=None, iters=30, prior=1e-3):
+def fit_pose_to_joints(skel: sk.Skeleton, joints: Mapping[str, ArrayLike], pose0: sk.Pose | None = None,
+                       iters: int = 30, prior: float = 1e-3) -> tuple[sk.Pose, float]:
     """LM fit of the 44 DOF to 3-D joints (dict name -> (3,)).  Returns (Pose, rms metres).
 
     Three passes of :func:`core.lm.least_squares_lm` (each from the last pass's pose):

@@ -47,12 +47,19 @@ Notes on the choices:
   (``-inf``); DOFs the table does not cover (abdomen, thorax, clavicles, hip twist, tibial
   twist, foot inversion) are not checked.
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import skeleton as sk
 from .cleanup import joint_limit_violations
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 INF = float("inf")
 
@@ -61,7 +68,7 @@ INF = float("inf")
 class JointLimit:
     """One checked range: ``value = sum(coef * degrees(dof))`` must lie in ``[lo, hi]`` degrees."""
     name: str
-    terms: tuple          #: ((dof name, coefficient), ...)
+    terms: tuple[tuple[str, float], ...]          #: ((dof name, coefficient), ...)
     lo: float
     hi: float
     source: str
@@ -117,7 +124,7 @@ def _angles(a):
     return A[:, sk.N_ROOT:] if A.shape[1] == sk.N_DOF else A
 
 
-def limit_values(angles):
+def limit_values(angles: ArrayLike | Sequence[sk.Pose]) -> dict[str, np.ndarray]:
     """Anatomical angle of every limit: dict limit name -> (F,) degrees.
 
     angles: (F, 38) radians (order ``ANGLE_DOFS``), (F, 44) pose vectors, or a list of Pose.
@@ -132,7 +139,7 @@ def limit_values(angles):
     return out
 
 
-def check(angles, margin_deg=0.0):
+def check(angles: ArrayLike | Sequence[sk.Pose], margin_deg: float = 0.0) -> list[tuple[int, str, float, float, float]]:
     """Frames breaking a joint limit.
 
     angles: as :func:`limit_values`; margin_deg widens every range on both ends.
@@ -142,7 +149,7 @@ def check(angles, margin_deg=0.0):
     return joint_limit_violations(limit_values(angles), lims)
 
 
-def summarise(violations, max_items=5):
+def summarise(violations: Sequence[tuple[int, str, float, float, float]], max_items: int = 5) -> str:
     """Short text for a UI / CLI report: count, frames per limit (first ``max_items`` limits)."""
     if not violations:
         return "no joint-limit violation"

@@ -30,6 +30,11 @@ hand, foot and head cones of the body model), a point fixed in that cone's segme
 
 Conventions: metres, seconds; images uint8 BGR (H, W, 3).
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 
@@ -37,11 +42,15 @@ from . import skeleton as sk
 from .particles import (TARGETS, MultiTargetTracker, backprojection_integrals, colour_likelihood,
                         learn_histogram)
 
+if TYPE_CHECKING:
+    from .body import Body
+    from .camera import Camera
+
 #: targets that look alike share one appearance model
 APPEARANCE = {"l_hand": "hands", "r_hand": "hands", "l_foot": "feet", "r_foot": "feet", "head": "head"}
 
 
-def target_points(body, names=TARGETS):
+def target_points(body: Body, names: Iterable[str] = TARGETS) -> dict[str, tuple[int, np.ndarray, float]]:
     """For each target name: (segment index, centre of its cone in the segment frame (3,) m,
     mean radius at mid-height m).  The cone frame is a translated copy of its segment's."""
     out = {}
@@ -64,8 +73,9 @@ def _disc_mask(shape, centre, radius):
 class LimbFilters:
     """Hands, feet and head particle filters coupled to the fit (module docstring)."""
 
-    def __init__(self, skel, body, cameras, fps=30.0, n=150, weight=15.0, max_spread=0.08,
-                 min_likelihood=0.2, gate=0.25, reach=0.12, seed=0):
+    def __init__(self, skel: sk.Skeleton, body: Body, cameras: Iterable[Camera], fps: float | None = 30.0,
+                 n: int = 150, weight: float = 15.0, max_spread: float = 0.08, min_likelihood: float = 0.2,
+                 gate: float = 0.25, reach: float = 0.12, seed: int | None = 0) -> None:
         self.skel, self.cameras = skel, list(cameras)
         self.dt = 1.0 / float(fps or 30.0)
         self.weight, self.max_spread = float(weight), float(max_spread)
@@ -79,7 +89,9 @@ class LimbFilters:
         self.last = {}            #: target -> (estimate (4,), used in the fit: bool)
 
     # ------------------------------------------------------------------ first frame
-    def start(self, images, pose, projected=None, sils=None):
+    def start(self, images: Sequence[np.ndarray], pose: sk.Pose,
+              projected: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+              sils: Sequence[np.ndarray | None] | None = None) -> LimbFilters:
         """Learn appearances and place the filters from the first frame's fitted ``pose``.
 
         images: list (per camera) of BGR images; projected: per camera ``(uv, visible)``
@@ -148,7 +160,9 @@ class LimbFilters:
         return {g: backprojection_integrals(hsv, hs) for g, hs in self.histograms.items()}
 
     # ------------------------------------------------------------------ every frame
-    def step(self, images, predicted_pose, sils=None):
+    def step(self, images: Sequence[np.ndarray], predicted_pose: sk.Pose,
+             sils: Sequence[np.ndarray | None] | None = None,
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """Advance the filters on this frame's images (and silhouettes, optional: the
         likelihood then also asks for the patch to be inside every camera's silhouette,
         and the particles stay within ``reach`` m of the predicted model point); returns

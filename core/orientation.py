@@ -14,6 +14,11 @@ Both take a ``core.tracker.Tracker`` (its ``fit`` / ``evaluate``); the automatic
 (core.autoinit) finds the actor with the same search, and ``Tracker.reinitialise`` calls
 :func:`reinitialise` after a run of lost frames.
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import skeleton as sk
@@ -21,12 +26,18 @@ from .errors import MocapInputError
 from .hierarchy import HIERARCHY, LEVEL1, ROOT_ONLY
 from .visual_hull import visual_hull
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .cost import CameraObs
+    from .tracker import Tracker
+
 #: A-pose joint angles (radians) of the generic start
 A_POSE = {"l_upper_arm.y": -0.7, "r_upper_arm.y": 0.7, "l_thigh.y": -0.06, "r_thigh.y": 0.06,
           "l_forearm.x": 0.1, "r_forearm.x": 0.1}
 
 
-def a_pose(skel, root_xy, floor, yaw):
+def a_pose(skel: sk.Skeleton, root_xy: Sequence[float] | np.ndarray, floor: float, yaw: float) -> sk.Pose:
     """Generic A-pose standing on ``floor`` at ``root_xy``, facing ``yaw`` (0 = +y)."""
     L = skel.lengths
     z = floor + L["thigh"] + L["shin"] + L["ankle_height"]
@@ -36,13 +47,13 @@ def a_pose(skel, root_xy, floor, yaw):
     return p
 
 
-def heading(pose):
+def heading(pose: sk.Pose) -> float:
     """Yaw (radians, 0 = facing +y, counter-clockwise about z) of a pose's pelvis."""
     f = pose.root_R[:, 1]
     return float(np.arctan2(-f[0], f[1]))
 
 
-def score_fit(tracker, obs, pose):
+def score_fit(tracker: Tracker, obs: Sequence[CameraObs], pose: sk.Pose) -> tuple[float, float, float, float]:
     """(score, median residual px, near fraction, coverage): score = coverage + near fraction."""
     med, frac, cov, _ = tracker.evaluate(obs, pose)
     return cov + frac, med, frac, cov
@@ -54,8 +65,10 @@ def _hier_fit(tracker, obs, pose, levels, iters):
     return pose
 
 
-def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, start_angles=None,
-                       progress=None):
+def orientation_search(tracker: Tracker, obs: Sequence[CameraObs], root_xy: Sequence[float] | np.ndarray,
+                       floor: float, yaws: Sequence[float] | np.ndarray, keep: int = 2, iters: int = 6,
+                       start_angles: ArrayLike | None = None, progress: Callable[[float, str], object] | None = None,
+                       ) -> list[tuple[float, float, float, float, float, sk.Pose]]:
     """Fit the model at each yaw (root, then first hierarchy level), then the ``keep``
     best through the whole hierarchy.  Returns list of (score, med, frac, cov, yaw, pose),
     best first (the first ``keep`` entries are the fully fitted ones).  ``progress``:
@@ -81,8 +94,9 @@ def orientation_search(tracker, obs, root_xy, floor, yaws, keep=2, iters=6, star
     return full + cand[keep:]
 
 
-def reinitialise(tracker, obs, last_good_pose, yaw_offsets_deg=(0, 45, -45, 90, -90, 180), keep=2,
-                 try_generic=True):
+def reinitialise(tracker: Tracker, obs: Sequence[CameraObs], last_good_pose: sk.Pose,
+                 yaw_offsets_deg: ArrayLike = (0, 45, -45, 90, -90, 180), keep: int = 2,
+                 try_generic: bool = True) -> sk.Pose:
     """Recover a lost track: root re-found from the visual hull (else the last good
     root), yaw searched around the last good heading, joint angles started from the last
     good pose and (``try_generic``) from the generic A-pose, hierarchical fit.  Returns the best Pose

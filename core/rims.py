@@ -21,9 +21,17 @@ so a rim point at fixed height z moves by ``omega x P + v + R X_theta dtheta``
 (rigid term A plus sliding term B).  ``g_theta`` vanishes only for a tangent double
 root (camera on the cone's surface); such rims are dropped.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
 
 
 @dataclass
@@ -47,13 +55,14 @@ class Rims:
     Xtheta_w: np.ndarray
 
 
-def sample_heights(h, n, margin=0.06):
+def sample_heights(h: ArrayLike, n: int, margin: float = 0.06) -> np.ndarray:
     """(C, n) heights along each cone, avoiding the ends by ``margin`` of h."""
     f = np.linspace(margin, 1 - margin, n)
     return np.asarray(h)[:, None] * f[None, :]
 
 
-def compute_rims(R, o, a, b, k, h, C, n=8, min_gtheta=1e-9):
+def compute_rims(R: np.ndarray, o: np.ndarray, a: np.ndarray, b: np.ndarray, k: np.ndarray, h: np.ndarray,
+                 C: ArrayLike, n: int = 8, min_gtheta: float = 1e-9) -> Rims:
     """Rims of cones (R (C,3,3), o (C,3), a, b, k, h (C,)) seen from camera centre C (3,).
 
     Returns :class:`Rims`.  ``C`` may also be (V, 3), V camera centres at once: every array
@@ -95,12 +104,12 @@ def compute_rims(R, o, a, b, k, h, C, n=8, min_gtheta=1e-9):
     return Rims(P, valid, theta, np.broadcast_to(z, theta.shape[:-1] + (n,)), dtheta, Xt_w)
 
 
-def rims_of(rims, v):
+def rims_of(rims: Rims, v: int) -> Rims:
     """Camera ``v``'s :class:`Rims` (views) out of :func:`compute_rims` with V centres."""
     return Rims(rims.P[v], rims.valid[v], rims.theta[v], rims.z[v], rims.dtheta[v], rims.Xtheta_w[v])
 
 
-def rim_point_jacobian(rims, twists, sliding=True):
+def rim_point_jacobian(rims: Rims, twists: np.ndarray, sliding: bool = True) -> np.ndarray:
     """d P / d x for every rim sample.
 
     twists : (C, 6, D) spatial twist Jacobian of each cone (``Kinematics.segment_twists``).
@@ -121,7 +130,8 @@ def rim_point_jacobian(rims, twists, sliding=True):
     return rig
 
 
-def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
+def segment_occluded(C: ArrayLike, P: np.ndarray, R: np.ndarray, o: np.ndarray, a: np.ndarray, b: np.ndarray,
+                     k: np.ndarray, h: np.ndarray, own: ArrayLike | None = None, eps: float = 1e-6) -> np.ndarray:
     """Is the open segment from camera centre C to each point P hidden by a cone?
 
     C (3,) or, one per point, (M, 3); P (M, 3) world points, cones (R (K,3,3), o (K,3), a,
@@ -185,7 +195,8 @@ def segment_occluded(C, P, R, o, a, b, k, h, own=None, eps=1e-6):
     return hit.any(axis=1)
 
 
-def cone_surface_points(R, o, a, b, k, h, n_theta=24, n_z=6):
+def cone_surface_points(R: np.ndarray, o: np.ndarray, a: np.ndarray, b: np.ndarray, k: np.ndarray, h: np.ndarray,
+                        n_theta: int = 24, n_z: int = 6) -> np.ndarray:
     """Points on the lateral surfaces (for drawing and brute-force checks): (C, n_z, n_theta, 3)."""
     th = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)
     f = np.linspace(0, 1, n_z)
@@ -197,7 +208,8 @@ def cone_surface_points(R, o, a, b, k, h, n_theta=24, n_z=6):
     return o[:, None, None] + np.einsum("cij,cztj->czti", R, X)
 
 
-def body_mask(cam, R, o, a, b, k, h, n_theta=16, n_z=4):
+def body_mask(cam: Camera, R: np.ndarray, o: np.ndarray, a: np.ndarray, b: np.ndarray, k: np.ndarray,
+              h: np.ndarray, n_theta: int = 16, n_z: int = 4) -> np.ndarray:
     """The cones' projection in ``cam``'s image: bool (H, W) (``cam.size`` = (W, H)).
 
     Each truncated elliptical cone is convex, so its image is the convex hull of its

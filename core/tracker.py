@@ -13,7 +13,11 @@
   ``lost_fraction``, or the silhouettes' outline near the model below ``lost_coverage``),
   or when one limb is lost (``lost_outline``, ``lost_limb_ratio``; docs/method.md §7.2).
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -28,8 +32,13 @@ from .joint_fit import (MEASURED_LENGTHS, fit_pose_to_joints, fit_skeleton_to_jo
 from .orientation import reinitialise
 from .sizing import silhouette_width_sizing
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
-def contour_coverage(obs, ev, tol_px):
+    from .cost import CameraObs, Evaluation
+
+
+def contour_coverage(obs: Sequence[CameraObs], ev: Evaluation, tol_px: float) -> float:
     """Fraction of silhouette-boundary points within ``tol_px`` of a visible projected rim
     sample, over all cameras (the part of the actor's outline the model explains).  A limb
     the model has lost leaves its outline unexplained even when the remaining contours fit."""
@@ -57,7 +66,7 @@ def _longest_unexplained(hit, points, starts):
     return best
 
 
-def outline_check(obs, ev, tol_px):
+def outline_check(obs: Sequence[CameraObs], ev: Evaluation, tol_px: float) -> tuple[float, list[float]]:
     """How much of the silhouettes' outline the model at ``ev`` explains.
 
     Returns ``(coverage, runs)``: ``coverage`` is :func:`contour_coverage`, the fraction of
@@ -130,7 +139,7 @@ class TrackerConfig:
     #: multiplies ``near_px``, ``lost_residual_px`` (and the automatic start's refusal
     #: threshold): they were set where the actor is 230-410 px tall; None = 1 (the pipeline
     #: entry points set it from the cameras for larger actors, core.pipeline.pixel_scale)
-    pixel_scale: float = None
+    pixel_scale: float | None = None
     seed: int = 0
     collisions: bool = True         #: repulsion between cones in the fit (thesis ch. 7)
     oriented_edges: bool = False    #: refine each frame on model-based oriented edges (slower)
@@ -146,7 +155,7 @@ class TrackerConfig:
     #: actor, and an elbow bent backwards follows a forearm bent forwards in side views:
     #: both are local minima the fit does not leave (what this gains on the tall walker:
     #: docs/benchmarks.md, "Figures formerly in code comments").  Empty: off.
-    limb_flips: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
+    limb_flips: tuple[str, ...] = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     flip_min_deg: float = 2.0
     flip_iter: int = 8              #: LM iterations of each mirror hypothesis' refit
     #: folded-arm hypotheses: a DOF of ``relax_dofs`` whose mirror lies outside its soft
@@ -154,7 +163,7 @@ class TrackerConfig:
     #: of its angle, when it is bent by more than ``relax_min_deg`` (degrees; 0: never): a
     #: forearm lost from the silhouettes folds into the trunk, where they cannot tell
     #: (what this gains on the short-sleeved actor: docs/benchmarks.md).  Empty: off.
-    relax_dofs: tuple = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
+    relax_dofs: tuple[str, ...] = ("l_upper_arm.x", "r_upper_arm.x", "l_forearm.x", "r_forearm.x")
     relax_min_deg: float = 30.0
     #: frames in a row still lost after the hierarchical recovery before the tracker
     #: re-initialises (core.orientation.reinitialise: root re-found from the visual hull, yaw
@@ -163,13 +172,14 @@ class TrackerConfig:
     reinit_after: int = 3
 
     @property
-    def px(self):
+    def px(self) -> float:
         """``pixel_scale`` with None read as 1: what the pixel tolerances are multiplied by."""
         return self.pixel_scale or 1.0
 
 
-def config_from_switches(collisions=True, oriented_edges=False, particle_filters=False, sizing=True,
-                         mirror_hypotheses=True, straighten=True, reinit=True, **kw):
+def config_from_switches(collisions: bool = True, oriented_edges: bool = False, particle_filters: bool = False,
+                         sizing: bool = True, mirror_hypotheses: bool = True, straighten: bool = True,
+                         reinit: bool = True, **kw: Any) -> TrackerConfig:
     """TrackerConfig from the user-facing on / off switches (the Track panel's and the
     command line's): ``mirror_hypotheses``, ``straighten`` and ``reinit`` switch the
     default ``limb_flips`` / ``relax_dofs`` / ``reinit_after`` on or off; ``kw`` go to
@@ -199,23 +209,23 @@ class FrameResult:
     #: the second longest, over the cameras, of each camera's longest unexplained stretch of
     #: silhouette outline (:func:`outline_check`), metres at the actor's distance
     unexplained_m: float = 0.0
-    lost_limb: str = None         #: the limb (core.confidence.LIMB_JOINTS) found lost, if the outline test said so
+    lost_limb: str | None = None  #: the limb (core.confidence.LIMB_JOINTS) found lost, if the outline test said so
     penetration_m: float = 0.0    #: deepest interpenetration between non-adjacent cones
     recovered: bool = False       #: this frame was re-fitted after being flagged lost
-    coupled: tuple = ()           #: targets of the particle filters that pulled this frame's fit
-    flipped: tuple = ()           #: mirror hypotheses (TrackerConfig.limb_flips) kept this frame
-    straightened: tuple = ()      #: folded-arm hypotheses (TrackerConfig.relax_dofs) kept this frame
+    coupled: tuple[str, ...] = ()  #: targets of the particle filters that pulled this frame's fit
+    flipped: tuple[str, ...] = ()  #: mirror hypotheses (TrackerConfig.limb_flips) kept this frame
+    straightened: tuple[str, ...] = ()  #: folded-arm hypotheses (TrackerConfig.relax_dofs) kept this frame
     reinitialised: bool = False   #: re-initialised from the visual hull after a run of lost frames
     #: (15,) per ``core.joints.TRC_JOINTS`` joint, in [0, 1]: how well the images support
     #: the segments meeting there (``core.confidence.frame_confidence``); None if not evaluated
-    joint_confidence: np.ndarray = None
-    cone_confidence: np.ndarray = None   #: (C,) per cone of the body, the same support
+    joint_confidence: np.ndarray | None = None
+    cone_confidence: np.ndarray | None = None  #: (C,) per cone of the body, the same support
 
 
 class Tracker:
     """Frame-by-frame tracker.  ``track(obs)`` consumes one frame's CameraObs list."""
 
-    def __init__(self, skel, body, config=None):
+    def __init__(self, skel: sk.Skeleton, body: bd.Body, config: TrackerConfig | None = None) -> None:
         self.skel, self.body = skel, body
         self.cfg = config or TrackerConfig()
         self.rng = np.random.default_rng(self.cfg.seed)
@@ -228,7 +238,7 @@ class Tracker:
         self.stature = bd.stature(skel)
         self._new_collisions()
 
-    def predict(self):
+    def predict(self) -> sk.Pose:
         h = self.history
         if not h:
             raise RuntimeError("tracker not initialised")
@@ -242,7 +252,7 @@ class Tracker:
         return sk.Pose(R, cur.root_t + d * (cur.root_t - prev.root_t),
                        cur.angles + d * (cur.angles - prev.angles))
 
-    def evaluate(self, obs, pose):
+    def evaluate(self, obs: Sequence[CameraObs], pose: sk.Pose) -> tuple[float, float, float, Evaluation]:
         """(median model->image distance px, fraction of visible samples near a contour,
         fraction of silhouette-boundary points near a visible model contour, Evaluation).
         ``Evaluation.unexplained_m`` is set: :attr:`FrameResult.unexplained_m`."""
@@ -262,7 +272,10 @@ class Tracker:
         ev.unexplained_m = sorted(metres)[-2] if len(metres) >= 2 else 0.0
         return float(np.median(d)), float(np.mean(d < near)), cov, ev
 
-    def fit(self, obs, pose, free=ALL, iters=None, prior_pose=None, joints=None, points=None):
+    def fit(self, obs: Sequence[CameraObs], pose: sk.Pose, free: np.ndarray = ALL, iters: int | None = None,
+            prior_pose: sk.Pose | None = None, joints: Mapping[str, ArrayLike] | None = None,
+            points: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike] | None = None,
+            ) -> tuple[sk.Pose, dict[str, Any]]:
         """LM fit of ``pose`` to one frame over the DOFs ``free``; returns (pose, info).
 
         ``joints`` (dict name -> (3,)) adds a 3-D joint term (the init joints on the first
@@ -282,7 +295,9 @@ class Tracker:
                                       rng=self.rng)
         return base.apply(x), info
 
-    def initialise(self, obs, pose, joints=None, images=None, progress=None):
+    def initialise(self, obs: Sequence[CameraObs], pose: sk.Pose, joints: Mapping[str, ArrayLike] | None = None,
+                   images: Sequence[np.ndarray] | None = None,
+                   progress: Callable[[float, str], object] | None = None) -> FrameResult:
         """Hierarchical fit on the first frame, starting from ``pose`` (thesis fig 5.29-5.30):
         root only, then trunk and limb roots, then the rest.  ``joints`` (the init joints, if
         the user gave them) stay in the fit as a 3-D term, so the first pose honours them.
@@ -320,7 +335,7 @@ class Tracker:
             self.limbs.start(images, res.pose, projected=ev.projected, sils=[ob.sil for ob in obs])
         return res
 
-    def set_body(self, body):
+    def set_body(self, body: bd.Body) -> None:
         """Replace the cones (e.g. after sizing); the collision model follows."""
         self.body = body
         self._new_collisions()
@@ -348,13 +363,14 @@ class Tracker:
         self.last_good = pose
         return res
 
-    def tolerate_rest_overlaps(self, pose):
+    def tolerate_rest_overlaps(self, pose: sk.Pose) -> None:
         """Record the overlaps the sized body has in ``pose`` (e.g. hands inside the thighs of a
         generic body in the rest pose) as tolerated, so they are not pushed apart."""
         if self.collisions is not None:
             self.collisions.tolerate_overlaps(sk.forward_kinematics(self.skel, pose), self.body)
 
-    def refine_oriented(self, obs, pose, images, iters=4):
+    def refine_oriented(self, obs: Sequence[CameraObs], pose: sk.Pose, images: Sequence[np.ndarray],
+                        iters: int = 4) -> tuple[sk.Pose, dict[str, Any]]:
         """Model-based oriented edges (thesis §5.1.2.3): from the pose found with silhouettes
         and standard edges, filter each camera's image along every projected visible rim with
         the anisotropic Gaussian-derivative kernel, rebuild the chamfer maps from those edges
@@ -378,7 +394,7 @@ class Tracker:
                                 ob.sil, ob.contour_points, ob.outside_map, ob.contour_starts))
         return self.fit(new, pose, iters=iters, prior_pose=pose, points=self.coupling)
 
-    def track(self, obs, images=None):
+    def track(self, obs: Sequence[CameraObs], images: Sequence[np.ndarray] | None = None) -> FrameResult:
         pred = self.predict()
         self.coupling = None
         if self.limbs is not None and images is not None:
@@ -402,7 +418,7 @@ class Tracker:
         self.history = (self.history + [res.pose])[-3:]
         return res
 
-    def try_flips(self, obs, res, pred):
+    def try_flips(self, obs: Sequence[CameraObs], res: FrameResult, pred: sk.Pose) -> FrameResult:
         """Mirror and folded-arm hypotheses: for each DOF of ``TrackerConfig.limb_flips``
         and ``relax_dofs`` in turn, negate it in the current best pose (``limb_flips``,
         when the mirror lies within the soft bounds) or, when the mirror lies outside them
@@ -442,7 +458,7 @@ class Tracker:
         best.flipped, best.straightened = tuple(kept["mirror"]), tuple(kept["relax"])
         return best
 
-    def recover(self, obs, res):
+    def recover(self, obs: Sequence[CameraObs], res: FrameResult) -> FrameResult:
         """A frame flagged lost: re-fit hierarchically (root first, then down the chain) from
         the last pose that was not lost, and keep whichever explains the images better
         (score: unexplained silhouette outline + residual).  ``res.recovered`` tells."""
@@ -461,7 +477,7 @@ class Tracker:
         res.iterations = its
         return res
 
-    def reinitialise(self, obs, res):
+    def reinitialise(self, obs: Sequence[CameraObs], res: FrameResult) -> FrameResult:
         """A run of ``reinit_after`` lost frames: re-initialise with the automatic start's
         machinery (core.orientation.reinitialise) and keep the result when it is not flagged
         lost and explains the images better (the recovery's score).  ``res.reinitialised``

@@ -9,9 +9,19 @@ voxels at hip height).  World is Z up (the calibration convention).  Used by the
 automatic start (core.autoinit) and the re-initialisation of a lost track
 (core.orientation.reinitialise).
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from .errors import MocapInputError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
 
 
 def _carve(cameras, sils, pts, min_views=2, misses=1):
@@ -38,7 +48,7 @@ def _carve(cameras, sils, pts, min_views=2, misses=1):
     return (views >= min_views) & (inside >= views - allowed)
 
 
-def hull_floor(z, voxel, share=0.1, feet=0.25):
+def hull_floor(z: ArrayLike, voxel: float, share: float = 0.1, feet: float = 0.25) -> float:
     """Height (m) of the bottom face of the lowest voxel layer that holds at least ``share``
     of the largest layer within ``feet`` metres of the bottom (the feet's cross-section).
 
@@ -52,7 +62,9 @@ def hull_floor(z, voxel, share=0.1, feet=0.25):
     return float(z.min() + first * voxel - voxel / 2)
 
 
-def visual_hull(cameras, sils, coarse=0.08, fine=0.03, z_range=None, floor_z=None):
+def visual_hull(cameras: Sequence[Camera], sils: Sequence[np.ndarray | None], coarse: float = 0.08,
+                fine: float = 0.03, z_range: Sequence[float] | None = None,
+                floor_z: float | None = None) -> dict[str, Any]:
     """Coarse visual hull of the actor.
 
     cameras : list of Camera; sils : list of (H, W) bool silhouettes (None = no view).
