@@ -27,9 +27,13 @@ initialisation instead of joint centres (same yield contract).
 ``core.orientation.reinitialise`` recovers a lost track with the same machinery (the visual
 hull and the orientation search; ``Tracker.reinitialise`` calls it).
 """
+from __future__ import annotations
+
 import dataclasses
 import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,6 +50,13 @@ from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, siz
 from .tracker import Tracker, TrackerConfig
 from .visual_hull import visual_hull
 
+if TYPE_CHECKING:
+    from .camera import Camera
+    from .cost import CameraObs
+    from .pipeline import TakeResult
+    from .tracker import FrameResult
+    from .video import AnySource
+
 MIN_COVERAGE = 0.55          #: refuse below this fraction of the outline explained
 MAX_RESIDUAL_PX = 8.0        #: refuse above this median model -> image distance
 
@@ -56,7 +67,7 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def joint_limit_excess(pose):
+def joint_limit_excess(pose: sk.Pose) -> float:
     """Sum over the joint angles of how far (radians) they lie outside the soft anatomical
     bounds (``core.cost.SOFT_BOUNDS_DEG``); 0 for an anatomically plausible pose."""
     over, under = bounds_excess(pose.angles)
@@ -65,7 +76,7 @@ def joint_limit_excess(pose):
 
 # ============================================================================ lengths from images
 
-def rebody(skel, body):
+def rebody(skel: sk.Skeleton, body: bd.Body) -> bd.Body:
     """The cones of ``body`` (a, b, taper, offsets in x/y) on the segments of ``skel``:
     heights and base positions follow the new segment lengths (core.body.make_body's
     layout)."""
@@ -115,7 +126,9 @@ def _fixed_layout(cost, ev, M):
 IMAGE_LENGTHS = ("thigh", "shin", "upper_arm", "forearm", "spine", "shoulder_width", "hip_width")
 
 
-def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rng=None, prior=0.3):
+def refine_lengths(tracker: Tracker, obs_frames: Sequence[Sequence[CameraObs]], poses: Sequence[sk.Pose],
+                   iters: int = 4, params: Iterable[str] = IMAGE_LENGTHS, rng: np.random.Generator | None = None,
+                   prior: float = 0.3) -> tuple[sk.Skeleton, bd.Body, list[sk.Pose]]:
     """Chamfer fit of segment lengths jointly with the poses of one or more frames.
 
     tracker : Tracker whose skeleton / body are refined (replaced on return);
@@ -209,7 +222,8 @@ def refine_lengths(tracker, obs_frames, poses, iters=4, params=IMAGE_LENGTHS, rn
 
 # ============================================================================ legs from the floor
 
-def legs_to_floor(tracker, obs, pose, floor, iters=3, tol=0.005, max_change=0.25):
+def legs_to_floor(tracker: Tracker, obs: Sequence[CameraObs], pose: sk.Pose, floor: float, iters: int = 3,
+                  tol: float = 0.005, max_change: float = 0.25) -> tuple[sk.Pose, float]:
     """Leg length from floor contact, for a start where the actor stands on both feet.
 
     The fitted pelvis is placed by the trunk's contours; the hip joints then hang at a
@@ -246,8 +260,12 @@ def legs_to_floor(tracker, obs, pose, floor, iters=3, tol=0.005, max_change=0.25
 MAX_MODEL_HEIGHT_MISMATCH = 0.10
 
 
-def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, keep=2,
-                    size=True, lengths=False, floor_contact=True, actor_model=None, progress=None):
+def auto_initialise(cameras: Sequence[Camera], obs: Sequence[CameraObs], model: int = 17,
+                    images: Sequence[np.ndarray] | None = None, config: TrackerConfig | None = None,
+                    n_yaws: int = 8, keep: int = 2, size: bool = True, lengths: bool = False,
+                    floor_contact: bool = True, actor_model: tuple[sk.Skeleton, bd.Body] | None = None,
+                    progress: Callable[[float, str], object] | None = None,
+                    ) -> tuple[sk.Skeleton, bd.Body, sk.Pose, dict[str, Any]]:
     """Find, orient, pose and size the actor from one frame.
 
     cameras : list of Camera; obs : list of CameraObs of the same frame (with ``sil``);
@@ -349,7 +367,7 @@ def auto_initialise(cameras, obs, model=17, images=None, config=None, n_yaws=8, 
     return tracker.skel, tracker.body, pose, report
 
 
-def describe_start(rep):
+def describe_start(rep: Mapping[str, Any]) -> tuple[str, bool]:
     """One line saying how an automatic start went and how far to trust it, for the
     operator's report and the command line.  ``rep`` is :func:`auto_initialise`'s report
     (or ``report["auto_init"]`` of :func:`auto_track_frames`, with its facing check).
@@ -373,7 +391,9 @@ def describe_start(rep):
     return text, confident
 
 
-def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=0.3, lengths=True):
+def refine_model(tracker: Tracker, obs_frames: Sequence[Sequence[CameraObs]], poses: Sequence[sk.Pose],
+                 images: Sequence[Sequence[np.ndarray] | None] | None = None, length_iters: int = 6,
+                 prior: float = 0.3, lengths: bool = True) -> list[sk.Pose]:
     """Refine segment lengths and cone sizes over several tracked frames (where limbs bend,
     joint positions become observable), alternating with pose fits (thesis §5.5.4).
 
@@ -394,10 +414,14 @@ def refine_model(tracker, obs_frames, poses, images=None, length_iters=6, prior=
     return poses
 
 
-def auto_track_frames(cameras, sources, frames, plates=None, model=17, config=None, report=None,
-                      refine_frames=16, keep_frames=4, refine_lengths=False, length_prior=0.3,
-                      work_actor_px=None, actor_model=None, model_prior=True, segmenter="auto",
-                      refine_rig="off"):
+def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], frames: Iterable[int],
+                      plates: Sequence[AnySource | None] | None = None, model: int = 17,
+                      config: TrackerConfig | None = None, report: dict[str, Any] | None = None,
+                      refine_frames: int = 16, keep_frames: int = 4, refine_lengths: bool = False,
+                      length_prior: float = 0.3, work_actor_px: float | None = None,
+                      actor_model: tuple[sk.Skeleton, bd.Body] | None = None, model_prior: bool = True,
+                      segmenter: str | bool | None = "auto", refine_rig: str = "off",
+                      ) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
     The first ``refine_frames`` frames are tracked once with the single-frame model, from

@@ -24,11 +24,15 @@ it is written in a temporary folder beside it and swapped in whole when complete
 ``report.json`` gets a ``batch`` entry holding :func:`take_hash` (the take's settings and its
 input files' sizes and modification times): a re-run skips a take whose hash is unchanged.
 """
+from __future__ import annotations
+
 import dataclasses
 import hashlib
 import json
 import os
 import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 from .errors import MocapInputError
 from .fileio import atomic_write_text, commit_folder, make_temp_dir, read_json  # noqa: F401 (commit_folder: used from here)
@@ -49,20 +53,21 @@ class Take:
     """One ``[[take]]`` of a manifest, paths absolute."""
 
     name: str
-    calib: list
-    videos: list                 # PATH or NAME=PATH strings, as ``--video`` takes them
+    calib: list[str]
+    videos: list[str]            # PATH or NAME=PATH strings, as ``--video`` takes them
     out: str
     init: str = "auto"           # "auto", "detect" or a joints file
-    plates: list = None
-    frames: str = None
-    body_model: str = None
-    gt: str = None
-    offsets: list = None         # NAME=K strings
-    fps: float = None
-    switches: dict = dataclasses.field(default_factory=dict)   # other track switches, dest -> value
+    plates: list[str] | None = None
+    frames: str | None = None
+    body_model: str | None = None
+    gt: str | None = None
+    offsets: list[str] | None = None  # NAME=K strings
+    fps: float | None = None
+    # other track switches, dest -> value
+    switches: dict[str, bool | int | float | str] = dataclasses.field(default_factory=dict)
     index: int = 0
 
-    def input_files(self):
+    def input_files(self) -> list[str]:
         """Every file or folder the take reads (for :func:`take_hash`)."""
         files = list(self.calib) + [_footage_path(v) for v in self.videos]
         files += [_footage_path(v) for v in self.plates or ()]
@@ -71,7 +76,7 @@ class Take:
         files += [p for p in (self.body_model, self.gt) if p]
         return files
 
-    def settings(self):
+    def settings(self) -> dict[str, Any]:
         """What the take asks of the tracker, as plain JSON-able data (for :func:`take_hash`):
         every key but ``name`` and ``out``, false switches dropped (the same as not given)."""
         d = {k: getattr(self, k) for k in ("calib", "videos", "plates", "frames", "init", "body_model", "gt",
@@ -110,12 +115,12 @@ def _footage_list(base, value, key, where):
     return out
 
 
-def switch_name(key):
+def switch_name(key: str) -> str:
     """A manifest key as a ``track`` option's dest: ``work-actor-px`` -> ``work_actor_px``."""
     return key.replace("-", "_")
 
 
-def load_manifest(path, known_switches=None):
+def load_manifest(path: str | os.PathLike, known_switches: Mapping[str, bool] | None = None) -> list[Take]:
     """The takes of a manifest file (list of :class:`Take`, in order).
 
     ``known_switches``: ``{dest: is_flag}`` of the ``track`` options (headless/batch.py reads
@@ -206,7 +211,7 @@ def load_manifest(path, known_switches=None):
     return takes
 
 
-def track_argv(take, out):
+def track_argv(take: Take, out: str) -> list[str]:
     """The ``cli.py track`` arguments of ``take`` writing into ``out``."""
     argv = []
     for c in take.calib:
@@ -250,12 +255,12 @@ def _stat(path):
     return [size, mtime, n]
 
 
-def take_inputs(take):
+def take_inputs(take: Take) -> dict[str, list[int] | None]:
     """``{path: [size, mtime_ns] | None}`` of the take's input files (None: missing)."""
     return {p: _stat(p) for p in take.input_files()}
 
 
-def take_hash(take, inputs=None):
+def take_hash(take: Take, inputs: Mapping[str, list[int] | None] | None = None) -> str:
     """The fingerprint of a take: its settings and its inputs' sizes and modification times
     (sha256, hex)."""
     inputs = take_inputs(take) if inputs is None else inputs
@@ -263,7 +268,7 @@ def take_hash(take, inputs=None):
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def read_report(take):
+def read_report(take: Take) -> Any:
     """The take's ``report.json`` (dict), or None when there is none or it does not parse."""
     try:
         return read_json(os.path.join(take.out, "report.json"), "report")
@@ -271,7 +276,7 @@ def read_report(take):
         return None
 
 
-def take_status(take, inputs=None):
+def take_status(take: Take, inputs: Mapping[str, list[int] | None] | None = None) -> tuple[str, str]:
     """``(status, text)`` of a take's outputs: ``"done"`` (report.json with this take's hash
     and every required output there), ``"changed"`` (outputs made from other inputs or
     settings), ``"missing input"`` (an input file is not there) or ``"not done"``."""
@@ -310,7 +315,7 @@ BOOTSTRAP = "\n".join((
 
 
 # ------------------------------------------------------------------ writing a take's folder
-def work_folder(take):
+def work_folder(take: Take) -> str:
     """A new, empty temporary folder beside the take's output folder (same file system, so
     that :func:`commit_folder` is a rename)."""
     parent = os.path.dirname(take.out)
@@ -318,7 +323,8 @@ def work_folder(take):
     return make_temp_dir(parent, f".{os.path.basename(take.out)}.batch-")
 
 
-def stamp_report(folder, take, inputs, extra=None):
+def stamp_report(folder: str | os.PathLike, take: Take, inputs: Mapping[str, list[int] | None],
+                 extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Add the ``batch`` entry (hash, inputs, settings, ``extra``) to ``folder``'s report.json."""
     path = os.path.join(folder, "report.json")
     report = read_json(path, "report")
@@ -328,7 +334,7 @@ def stamp_report(folder, take, inputs, extra=None):
     return report
 
 
-def take_accuracy(take, folder):
+def take_accuracy(take: Take, folder: str | os.PathLike) -> dict[str, float] | None:
     """MPJPE (mm) of the take's ``take.trc`` in ``folder`` against its ``gt`` TRC, on the
     tracked frames (report.json's ``frame_indices``); None without ``gt``."""
     if not take.gt:
@@ -354,7 +360,8 @@ def take_accuracy(take, folder):
 
 
 # ------------------------------------------------------------------ the summary
-def summary_row(take, status, error=None, report=None, attempts=None):
+def summary_row(take: Take, status: str, error: str | None = None, report: Mapping[str, Any] | None = None,
+                attempts: int | None = None) -> dict[str, Any]:
     """One row of the summary (dict) from the take's report (read when not given)."""
     report = read_report(take) if report is None and status in ("done", "skipped") else report
     row = {"take": take.name, "status": status, "out": take.out, "frames": None, "lost": None,
@@ -371,7 +378,7 @@ def summary_row(take, status, error=None, report=None, attempts=None):
     return row
 
 
-def format_table(rows):
+def format_table(rows: Iterable[Mapping[str, Any]]) -> str:
     """The summary as an aligned text table (:data:`SUMMARY_COLUMNS`)."""
     def cell(v, fmt="{}"):
         return "-" if v is None else fmt.format(v)
@@ -384,13 +391,14 @@ def format_table(rows):
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(ln[:-1], widths)) + "  " + ln[-1] for ln in lines)
 
 
-def summary_path(manifest):
+def summary_path(manifest: str | os.PathLike) -> str:
     """Where the summary JSON of ``manifest`` goes: beside it, ``<stem>_summary.json``."""
     manifest = os.path.abspath(manifest)
     return os.path.join(os.path.dirname(manifest), os.path.splitext(os.path.basename(manifest))[0] + "_summary.json")
 
 
-def write_summary(path, manifest, rows, extra=None):
+def write_summary(path: str | os.PathLike, manifest: str | os.PathLike, rows: Sequence[dict[str, Any]],
+                  extra: Mapping[str, Any] | None = None) -> None:
     """Write the summary JSON atomically."""
     counts = {}
     for r in rows:

@@ -25,11 +25,18 @@ from __future__ import annotations
 import os
 import threading
 import warnings
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import MocapInputError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
 
 #: MediaPipe Pose landmark indices (``mediapipe.solutions.pose.PoseLandmark``)
 MP = dict(nose=0, l_ear=7, r_ear=8, l_shoulder=11, r_shoulder=12, l_elbow=13, r_elbow=14,
@@ -53,12 +60,12 @@ except Exception as e:                          # ImportError, or a broken insta
     _IMPORT_ERROR = e
 
 
-def available():
+def available() -> bool:
     """True when the detector can run here (the ``mediapipe`` wheel with its shipped model)."""
     return _mp_pose is not None
 
 
-def unavailable_reason():
+def unavailable_reason() -> str | None:
     """Why :func:`available` is False (for messages), or None."""
     if _mp_pose is not None:
         return None
@@ -101,7 +108,7 @@ class PersonDetector:
     ``False`` detects in every image on its own.  ``segmentation``: also return the mask.
     Not thread-safe: one detector per camera (each call is serialised by a lock)."""
 
-    def __init__(self, video=True, segmentation=True, min_detection_confidence=0.5):
+    def __init__(self, video: bool = True, segmentation: bool = True, min_detection_confidence: float = 0.5) -> None:
         if _mp_pose is None:
             raise MocapInputError(unavailable_reason())
         with warnings.catch_warnings():
@@ -122,7 +129,7 @@ class PersonDetector:
                              enable_segmentation=bool(segmentation), smooth_segmentation=False,
                              min_detection_confidence=min_detection_confidence, min_tracking_confidence=0.5)
 
-    def detect(self, img):
+    def detect(self, img: ArrayLike) -> Detection:
         """img: uint8 (H, W, 3) BGR -> :class:`Detection`."""
         img = np.asarray(img)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
@@ -141,7 +148,7 @@ class PersonDetector:
             mask = np.zeros((h, w), np.float32)
         return Detection(kp, mask)
 
-    def close(self):
+    def close(self) -> None:
         with self._lock:
             if self._pose is not None:
                 self._pose.close()
@@ -154,7 +161,7 @@ class PersonDetector:
         self.close()
 
 
-def model_joints_2d(kp, min_visibility=0.5):
+def model_joints_2d(kp: np.ndarray, min_visibility: float = 0.5) -> dict[str, tuple[float, float, float]]:
     """The model's joints in one image from MediaPipe landmarks ``kp`` (33, 3):
     dict name -> (u, v, visibility).
 
@@ -252,7 +259,9 @@ def _facing_sign(cameras, keypoints, joints, min_visibility):
     return 0 if abs(s) < 1e-9 else int(np.sign(s))
 
 
-def triangulate_detections(cameras, keypoints, min_visibility=0.5, max_rms_px=None, sacroiliac_lift_m=0.05):
+def triangulate_detections(cameras: Sequence[Camera], keypoints: Sequence[ArrayLike | None],
+                           min_visibility: float = 0.5, max_rms_px: float | None = None,
+                           sacroiliac_lift_m: float = 0.05) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Joints in 3-D from the keypoints of several cameras.
 
     cameras: list of Camera; keypoints: per camera (33, 3) MediaPipe landmarks in that
@@ -318,7 +327,8 @@ def triangulate_detections(cameras, keypoints, min_visibility=0.5, max_rms_px=No
     return joints, info
 
 
-def detect_start_joints(cameras, images, min_visibility=0.5):
+def detect_start_joints(cameras: Sequence[Camera], images: Iterable[np.ndarray], min_visibility: float = 0.5,
+                        ) -> tuple[dict[str, np.ndarray], dict[str, Any], list[np.ndarray | None]]:
     """The first frame's joints from the detector: every camera's image (BGR, at the
     cameras' resolution) detected on its own, the keypoints triangulated
     (:func:`triangulate_detections`).  Returns (joints, info, keypoints per camera)."""
@@ -330,7 +340,8 @@ def detect_start_joints(cameras, images, min_visibility=0.5):
     return joints, info, kps
 
 
-def detect_start(cameras, images, frame, min_visibility=0.5):
+def detect_start(cameras: Sequence[Camera], images: Iterable[np.ndarray], frame: int,
+                 min_visibility: float = 0.5) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The detector start of one frame (the command line's ``--init detect``, Blender's
     Detect Start Pose): :func:`detect_start_joints` on ``images`` (one per camera, BGR, at
     the cameras' resolution), checked like an init joints file.  Returns ``(joints,
@@ -354,7 +365,7 @@ def detect_start(cameras, images, frame, min_visibility=0.5):
     return joints, {"frame": int(frame), "cameras_with_person": seen, "per_camera": per_camera, "joints": info}
 
 
-def describe_start(report):
+def describe_start(report: Mapping[str, Any]) -> list[str]:
     """One line per camera of :func:`detect_start`'s report: what the detector found there
     ("cam01: 14 joints", "cam02: no person", a left / right swap undone)."""
     swapped = {}

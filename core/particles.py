@@ -25,11 +25,21 @@
 Conventions: metres, seconds; images BGR uint8 (H, W, 3) -> HSV with OpenCV's ranges
 (H in [0, 180), S, V in [0, 256)).
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
 import cv2
 import numpy as np
 
 from . import skeleton as sk
 from .errors import FootageError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
 
 __all__ = ["ParticleFilter3D", "systematic_resample", "learn_histogram", "backprojection_integrals",
            "colour_likelihood", "fit_gmm2", "split_if_bimodal", "MultiTargetTracker",
@@ -39,7 +49,7 @@ TARGETS = ("l_hand", "r_hand", "l_foot", "r_foot", "head")
 CP, CV = 0, 1
 
 
-def systematic_resample(w, rng, m=None):
+def systematic_resample(w: ArrayLike, rng: np.random.Generator, m: int | None = None) -> np.ndarray:
     """Indices (m,) (default m = N) drawn by systematic resampling of weights w (N,) >= 0."""
     w = np.asarray(w, float)
     m = len(w) if m is None else int(m)
@@ -76,10 +86,11 @@ class ParticleFilter3D:
     last update), lost (bool: all likelihoods were zero at the last update).
     """
 
-    def __init__(self, n=200, motion="switching", rng=None, pos_sigma=0.25, vel_sigma=3.0,
-                 cv_pos_sigma=0.05, size_sigma=0.01, min_size=0.01, max_size=0.2,
-                 min_switch_time=0.1, poor_fraction=0.3, switch_prob=0.3, switch_vel_sigma=1.0,
-                 ref_decay=0.9, resample_fraction=0.5):
+    def __init__(self, n: int = 200, motion: str = "switching", rng: np.random.Generator | None = None,
+                 pos_sigma: float = 0.25, vel_sigma: float = 3.0, cv_pos_sigma: float = 0.05,
+                 size_sigma: float = 0.01, min_size: float = 0.01, max_size: float = 0.2,
+                 min_switch_time: float = 0.1, poor_fraction: float = 0.3, switch_prob: float = 0.3,
+                 switch_vel_sigma: float = 1.0, ref_decay: float = 0.9, resample_fraction: float = 0.5) -> None:
         if motion not in ("switching", "constant_position", "constant_velocity"):
             raise ValueError(f"motion must be switching / constant_position / constant_velocity, got {motion!r}")
         self.n = int(n)
@@ -105,7 +116,8 @@ class ParticleFilter3D:
         self._dt = None
 
     # ------------------------------------------------------------------ set up
-    def init(self, position, size, spread=0.03, size_spread=0.005, velocity=None):
+    def init(self, position: ArrayLike, size: float, spread: float = 0.03, size_spread: float = 0.005,
+             velocity: ArrayLike | None = None) -> ParticleFilter3D:
         """Scatter the particles around ``position`` (3,) m with ``size`` m (Gaussian spreads)."""
         rng = self.rng
         self.X[:, :3] = np.asarray(position, float) + rng.normal(size=(self.n, 3)) * spread
@@ -126,7 +138,9 @@ class ParticleFilter3D:
         return self
 
     @classmethod
-    def from_particles(cls, X, V, mode, age, template, n=None, idx=None):
+    def from_particles(cls, X: np.ndarray, V: np.ndarray, mode: np.ndarray, age: np.ndarray,
+                       template: ParticleFilter3D, n: int | None = None,
+                       idx: np.ndarray | None = None) -> ParticleFilter3D:
         """A filter sharing ``template``'s parameters with the given particles (resampled
         to ``n`` with indices ``idx`` if given)."""
         pf = cls.__new__(cls)
@@ -144,7 +158,7 @@ class ParticleFilter3D:
         return pf
 
     # ------------------------------------------------------------------ filter
-    def predict(self, dt):
+    def predict(self, dt: float) -> None:
         """Propagate every particle by its motion model over ``dt`` seconds."""
         dt = float(dt)
         rng = self.rng
@@ -173,7 +187,7 @@ class ParticleFilter3D:
         self.age += dt
         self._dt = dt
 
-    def update(self, likelihood_fn):
+    def update(self, likelihood_fn: Callable[[np.ndarray], ArrayLike]) -> np.ndarray:
         """Weight by ``likelihood_fn(X (N,4)) -> (N,) >= 0``, estimate, resample if needed.
 
         Returns the estimate (4,) = weighted mean state.  If every likelihood is zero the
@@ -198,7 +212,7 @@ class ParticleFilter3D:
             self.resample()
         return self.estimate
 
-    def resample(self, n=None):
+    def resample(self, n: int | None = None) -> None:
         """Systematic resampling (optionally to a new size ``n``); weights become uniform."""
         n = self.n if n is None else int(n)
         idx = systematic_resample(self.w, self.rng, n)
@@ -208,11 +222,11 @@ class ParticleFilter3D:
         self.w = np.full(n, 1.0 / n)
 
     @property
-    def mean_likelihood(self):
+    def mean_likelihood(self) -> float:
         """Mean raw likelihood of the particles at the last update (proto comparison)."""
         return float(self.lik.mean())
 
-    def covariance(self):
+    def covariance(self) -> np.ndarray:
         """Weighted covariance (3,3) of the particle positions, m^2."""
         d = self.X[:, :3] - self.w @ self.X[:, :3]
         return (self.w[:, None] * d).T @ d
@@ -220,7 +234,8 @@ class ParticleFilter3D:
 
 # ----------------------------------------------------------------------------- colour
 
-def learn_histogram(img_bgr, mask, bins=(16, 16), background=True, name="image"):
+def learn_histogram(img_bgr: ArrayLike, mask: ArrayLike, bins: Sequence[int] = (16, 16), background: bool = True,
+                    name: str = "image") -> np.ndarray:
     """Hue-saturation histogram of the pixels of ``mask`` (e.g. the projected hand cone).
 
     img_bgr (H,W,3) uint8, mask (H,W) bool/uint8.  Returns float32 (bins[0], bins[1]) with
@@ -250,7 +265,7 @@ def learn_histogram(img_bgr, mask, bins=(16, 16), background=True, name="image")
     return out.astype(np.float32)
 
 
-def backprojection_integrals(images_hsv, histograms):
+def backprojection_integrals(images_hsv: Iterable[np.ndarray], histograms: Iterable[ArrayLike]) -> list[np.ndarray]:
     """Integral images (list of (H+1, W+1) float64, sum of probabilities in [0,1]) of the
     back-projection of every camera's HSV image (H,W,3) uint8 through its histogram.
     Compute once per frame, then evaluate :func:`colour_likelihood` with ``integrals=``."""
@@ -261,8 +276,10 @@ def backprojection_integrals(images_hsv, histograms):
     return out
 
 
-def colour_likelihood(cameras, images_hsv, histograms, states, integrals=None, floor=1e-3,
-                      min_radius=1.0):
+def colour_likelihood(cameras: Iterable[Camera], images_hsv: Iterable[np.ndarray] | None,
+                      histograms: Iterable[ArrayLike] | None, states: ArrayLike,
+                      integrals: Iterable[np.ndarray] | None = None, floor: float = 1e-3,
+                      min_radius: float = 1.0) -> np.ndarray:
     """Likelihood (N,) of particle states (N,4) = product over cameras of (floor + mean
     back-projected probability in the particle's projected patch).
 
@@ -298,7 +315,8 @@ def colour_likelihood(cameras, images_hsv, histograms, states, integrals=None, f
 
 # ----------------------------------------------------------------------------- two modes
 
-def fit_gmm2(P, w, iters=30, reg=1e-6):
+def fit_gmm2(P: ArrayLike, w: ArrayLike, iters: int = 30,
+             reg: float = 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Weighted EM for a 2-component Gaussian mixture (full covariances) on points P (N,d).
 
     Initialised by splitting along the principal axis of the weighted cloud.  Returns
@@ -332,7 +350,7 @@ def fit_gmm2(P, w, iters=30, reg=1e-6):
     return means, covs, mix, resp
 
 
-def split_if_bimodal(pf, threshold, min_mix=0.1):
+def split_if_bimodal(pf: ParticleFilter3D, threshold: float, min_mix: float = 0.1) -> list[ParticleFilter3D] | None:
     """Split ``pf`` into two protos if its cloud is bimodal.
 
     Fits :func:`fit_gmm2` to the weighted particle positions; if the two means are more
@@ -371,8 +389,11 @@ class MultiTargetTracker:
     filter_kw : keyword arguments for every :class:`ParticleFilter3D`
     """
 
-    def __init__(self, targets=TARGETS, n=200, rng=None, split_threshold=0.06, drop_ratio=0.2,
-                 same_target_dist=0.05, choose_ratio=0.02, similar=(("l_foot", "r_foot"), ("l_hand", "r_hand")), **filter_kw):
+    def __init__(self, targets: Iterable[str] = TARGETS, n: int = 200, rng: np.random.Generator | None = None,
+                 split_threshold: float = 0.06, drop_ratio: float = 0.2, same_target_dist: float = 0.05,
+                 choose_ratio: float = 0.02,
+                 similar: Iterable[Iterable[str]] = (("l_foot", "r_foot"), ("l_hand", "r_hand")),
+                 **filter_kw: Any) -> None:
         self.targets = tuple(targets)
         self.n = int(n)
         self.rng = rng if rng is not None else np.random.default_rng(0)
@@ -385,7 +406,7 @@ class MultiTargetTracker:
         self.step_count = 0
         self._pred = {}
 
-    def init(self, target, position, size, **kw):
+    def init(self, target: str, position: ArrayLike, size: float, **kw: Any) -> ParticleFilter3D:
         pf = ParticleFilter3D(self.n, rng=self.rng, **self.filter_kw).init(position, size, **kw)
         self.protos[target] = [pf]
         return pf
@@ -404,14 +425,14 @@ class MultiTargetTracker:
             return max(cand, key=lambda p: p.mean_likelihood)
         return min(cand, key=lambda p: np.linalg.norm(p.estimate[:3] - pred))
 
-    def estimate(self, target):
+    def estimate(self, target: str) -> np.ndarray:
         """Current estimate (4,) of ``target`` (weighted mean of its chosen proto)."""
         return self._chosen(target).estimate
 
-    def estimates(self):
+    def estimates(self) -> dict[str, np.ndarray]:
         return {t: self.estimate(t) for t in self.protos}
 
-    def step(self, dt, likelihood_fns):
+    def step(self, dt: float, likelihood_fns: Mapping[str, Callable[[np.ndarray], ArrayLike]]) -> dict[str, np.ndarray]:
         """Predict, update, split and prune.  ``likelihood_fns``: dict target -> fn(states
         (N,4)) -> (N,).  Returns dict target -> estimate (4,)."""
         self.step_count += 1
@@ -464,7 +485,8 @@ class MultiTargetTracker:
 
 # ----------------------------------------------------------------------------- coupling
 
-def coupling_residual(kin, seg, local_point, estimate, alpha):
+def coupling_residual(kin: sk.Kinematics, seg: int | str, local_point: ArrayLike, estimate: ArrayLike,
+                      alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """Coupling of the body fit to a filter estimate: ``r = sqrt(alpha) (O_f - E_f)``.
 
     kin : core.skeleton.Kinematics; seg : segment index (or name) carrying the limb end;

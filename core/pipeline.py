@@ -5,12 +5,16 @@ with take length.  :func:`track_frames` is a generator, used by the headless com
 (blocking) and by the Blender operator's worker thread (progress and cancel between
 frames).
 """
+from __future__ import annotations
+
 import dataclasses
 import json
 import os
 import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,8 +34,22 @@ from .joint_fit import fit_pose_to_joints, fit_skeleton_to_joints, length_mismat
 from .tracker import Tracker, TrackerConfig
 from .trc import write_trc
 
+if TYPE_CHECKING:
+    import threading
+    from concurrent.futures import Executor
 
-def load_init_joints(path, cameras=None):
+    from numpy.typing import ArrayLike
+
+    from .bvh import BvhSkeleton
+    from .camera import Camera
+    from .detector import PersonDetector
+    from .features import ImageCues
+    from .tracker import FrameResult
+    from .video import AnySource
+
+
+def load_init_joints(path: str | os.PathLike,
+                     cameras: Sequence[Camera] | None = None) -> tuple[int, dict[str, np.ndarray]]:
     """Read ``{"frame": 0, "units": "m", "joints": {"l_hip": [x, y, z], ...}}``.
 
     Returns (frame, joints dict in metres).  Checks the required joints and that every
@@ -71,7 +89,8 @@ def load_init_joints(path, cameras=None):
     return int(d.get("frame", 0)), joints
 
 
-def save_init_joints(path, frame, joints, digits=4):
+def save_init_joints(path: str | os.PathLike, frame: int, joints: Mapping[str, Iterable[float]],
+                     digits: int = 4) -> None:
     """Write ``joints`` (dict name -> (3,) m) as an init joints file of ``frame`` (what
     :func:`load_init_joints` reads; metres rounded to ``digits`` decimals), atomically."""
     atomic_write_text(path, json.dumps({"frame": int(frame), "units": "m",
@@ -79,7 +98,8 @@ def save_init_joints(path, frame, joints, digits=4):
                                                    for n, v in joints.items()}}, indent=1))
 
 
-def background_models(plates, sources, frames, n_median=15):
+def background_models(plates: Sequence[AnySource | None] | None, sources: Sequence[AnySource],
+                      frames: Sequence[int], n_median: int = 15) -> list[BackgroundModel]:
     """One BackgroundModel per camera, from its plate or (no plate) from the take itself.
 
     Without a plate the background is learnt from ``n_median`` frames spread over the
@@ -111,7 +131,7 @@ def background_models(plates, sources, frames, n_median=15):
         return list(pool.map(one, range(len(sources))))
 
 
-def learnt_from_take(plates):
+def learnt_from_take(plates: Sequence[AnySource | None] | None) -> bool:
     """True when no camera has a plate (every background is learnt from the footage)."""
     return not plates or all(p is None for p in plates)
 
@@ -121,7 +141,8 @@ NO_PLATE_HINT = ("no background plate was given, and where the actor stays still
                  "background learnt from it holds him: give an empty-room plate per camera")
 
 
-def start_warning(frame, res, plates, segmenter=False):
+def start_warning(frame: int, res: FrameResult, plates: Sequence[AnySource | None] | None,
+                  segmenter: bool = False) -> str | None:
     """The warning a take deserves when its first frame (``res``, a tracker FrameResult)
     is flagged lost, or None.  Without plates the likely cause is named: where the actor
     stays still in the frames the background was learnt from, he is background (measured
@@ -140,34 +161,36 @@ def start_warning(frame, res, plates, segmenter=False):
 
 @dataclass
 class TakeResult:
-    frames: list = field(default_factory=list)          #: video frame indices
-    poses: list = field(default_factory=list)           #: skeleton.Pose per frame
-    joints: list = field(default_factory=list)          #: (15, 3) TRC_JOINTS per frame
-    residual_px: list = field(default_factory=list)
-    near_fraction: list = field(default_factory=list)
-    lost: list = field(default_factory=list)            #: video frame indices flagged lost
-    seconds: list = field(default_factory=list)
-    penetration_m: list = field(default_factory=list)
-    coverage: list = field(default_factory=list)
+    frames: list[int] = field(default_factory=list)          #: video frame indices
+    poses: list[sk.Pose] = field(default_factory=list)       #: skeleton.Pose per frame
+    joints: list[np.ndarray] = field(default_factory=list)   #: (15, 3) TRC_JOINTS per frame
+    residual_px: list[float] = field(default_factory=list)
+    near_fraction: list[float] = field(default_factory=list)
+    lost: list[int] = field(default_factory=list)            #: video frame indices flagged lost
+    seconds: list[float] = field(default_factory=list)
+    penetration_m: list[float] = field(default_factory=list)
+    coverage: list[float] = field(default_factory=list)
     #: per frame, FrameResult.unexplained_m (the longest unexplained outline, metres)
-    unexplained_m: list = field(default_factory=list)
-    recovered: list = field(default_factory=list)      #: video frame indices re-fitted after a loss
-    coupled: list = field(default_factory=list)        #: per frame, particle-filter targets used in the fit
-    flipped: dict = field(default_factory=dict)        #: mirror hypothesis DOF -> frames where it was kept
-    straightened: dict = field(default_factory=dict)   #: folded-arm hypothesis DOF -> frames where it was kept
-    reinitialised: list = field(default_factory=list)  #: video frame indices re-initialised after a run of losses
+    unexplained_m: list[float] = field(default_factory=list)
+    recovered: list[int] = field(default_factory=list)      #: video frame indices re-fitted after a loss
+    coupled: list[tuple[str, ...]] = field(default_factory=list)  #: per frame, particle-filter targets used in the fit
+    flipped: dict[str, list[int]] = field(default_factory=dict)  #: mirror hypothesis DOF -> frames where it was kept
+    #: folded-arm hypothesis DOF -> frames where it was kept
+    straightened: dict[str, list[int]] = field(default_factory=dict)
+    reinitialised: list[int] = field(default_factory=list)  #: video frame indices re-initialised after a run of losses
     #: per frame, (15,) confidence of the TRC_JOINTS (core.confidence; NaN where not evaluated)
-    joint_confidence: list = field(default_factory=list)
-    cone_confidence: list = field(default_factory=list)  #: per frame, (C,) confidence of the body's cones
-    warnings: list = field(default_factory=list)       #: what the user should know about this take (text)
-    config: object = None                              #: the TrackerConfig used
-    skel: object = None
-    body: object = None
-    init_rms_m: float = None
+    joint_confidence: list[np.ndarray] = field(default_factory=list)
+    #: per frame, (C,) confidence of the body's cones
+    cone_confidence: list[np.ndarray | None] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)       #: what the user should know about this take (text)
+    config: TrackerConfig | None = None                     #: the TrackerConfig used
+    skel: sk.Skeleton | None = None
+    body: bd.Body | None = None
+    init_rms_m: float | None = None
     segmenter: bool = False                            #: the learned person segmenter found the silhouettes
-    rig: dict = None                                   #: check_rig's report (the rig checked / refined), or None
+    rig: dict[str, Any] | None = None                  #: check_rig's report (the rig checked / refined), or None
 
-    def record(self, frame, res, joints):
+    def record(self, frame: int, res: FrameResult, joints: np.ndarray) -> None:
         """Append one tracked frame (a tracker FrameResult and its (15, 3) joints)."""
         self.frames.append(int(frame))
         self.poses.append(res.pose)
@@ -193,7 +216,7 @@ class TakeResult:
         if res.lost:
             self.lost.append(int(frame))
 
-    def extensions_report(self):
+    def extensions_report(self) -> dict[str, Any]:
         """What each robustness extension did in this take (report.json ``extensions``)."""
         cfg = self.config
         on = (lambda k: bool(getattr(cfg, k))) if cfg is not None else (lambda k: None)
@@ -221,12 +244,12 @@ class TakeResult:
         }
 
 
-def silhouette_contour(sil, step=2):
+def silhouette_contour(sil: np.ndarray, step: int = 2) -> np.ndarray:
     """(K, 2) points (u, v) along the outer boundaries of a silhouette, every ``step`` px."""
     return silhouette_contours(sil, step)[0]
 
 
-def silhouette_contours(sil, step=2):
+def silhouette_contours(sil: np.ndarray, step: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """The outer boundaries of a silhouette: ((K, 2) points (u, v) every ``step`` px, in
     order along each closed outline, (n,) index of each outline's first point)."""
     import cv2
@@ -238,14 +261,17 @@ def silhouette_contours(sil, step=2):
     return np.concatenate(parts).astype(float), starts
 
 
-def outside_distance(sil, max_dist=100.0):
+def outside_distance(sil: np.ndarray, max_dist: float = 100.0) -> np.ndarray:
     """(H, W) float32: distance (px) from each pixel outside the silhouette to it; 0 inside."""
     import cv2
     d = cv2.distanceTransform((~sil).astype(np.uint8), cv2.DIST_L2, 5)
     return np.minimum(d, max_dist).astype(np.float32)
 
 
-def observe(images, cameras, bgs, pool=None, priors=None, detectors=None, cues=None):
+def observe(images: Sequence[np.ndarray], cameras: Sequence[Camera], bgs: Sequence[BackgroundModel | None],
+            pool: Executor | None = None, priors: Sequence[np.ndarray] | None = None,
+            detectors: Sequence[PersonDetector] | None = None,
+            cues: Sequence[ImageCues] | None = None) -> list[CameraObs]:
     """Features of one frame for every camera -> list of CameraObs.  ``priors``: None, or
     per camera the body model's expected projection (bool (H, W), :func:`model_priors`):
     the silhouettes are then found around it (``features.prior_silhouette``).
@@ -268,7 +294,8 @@ def observe(images, cameras, bgs, pool=None, priors=None, detectors=None, cues=N
     return list(pool.map(one, range(len(cameras))))
 
 
-def camera_cues(img, bg, prior=True, detector=None):
+def camera_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True,
+                detector: PersonDetector | None = None) -> ImageCues:
     """One camera image's ``features.ImageCues`` (its person segmenter's mask first, when
     ``detector``: a ``core.detector.PersonDetector``, which follows the actor from frame to
     frame, so call it in frame order)."""
@@ -276,14 +303,15 @@ def camera_cues(img, bg, prior=True, detector=None):
     return image_cues(img, bg, prior=prior, person_prob=pp)
 
 
-def frame_cues(images, bgs, prior=True, detectors=None):
+def frame_cues(images: Iterable[np.ndarray], bgs: Iterable[BackgroundModel | None], prior: bool = True,
+               detectors: Sequence[PersonDetector] | None = None) -> list[ImageCues]:
     """:func:`camera_cues` of every camera of a frame: what :func:`observe` needs before the
     body model's projection is known (track_loop computes the next frame's during a fit)."""
     return [camera_cues(img, bg, prior, None if detectors is None else detectors[ci])
             for ci, (img, bg) in enumerate(zip(images, bgs))]
 
 
-def model_priors(skel, body, pose, cameras):
+def model_priors(skel: sk.Skeleton, body: bd.Body, pose: sk.Pose, cameras: Iterable[Camera]) -> list[np.ndarray]:
     """The body model's projection at ``pose`` in every camera: list of bool (H, W)."""
     R, o = body.world_frames(sk.forward_kinematics(skel, pose))
     return [body_mask(c, R, o, body.a, body.b, body.k, body.h) for c in cameras]
@@ -300,7 +328,7 @@ WORK_ACTOR_PX = 0
 ACTOR_HEIGHT_M = 1.75
 
 
-def rig_centre(cameras, fallback_depth=4.0):
+def rig_centre(cameras: Sequence[Camera], fallback_depth: float = 4.0) -> np.ndarray:
     """World point (3,) nearest to every camera's optical axis (least squares); for one
     camera or near-parallel axes, ``fallback_depth`` metres in front of the first."""
     A = np.zeros((3, 3))
@@ -315,7 +343,7 @@ def rig_centre(cameras, fallback_depth=4.0):
     return np.linalg.solve(A, b)
 
 
-def actor_heights_px(cameras, height_m=ACTOR_HEIGHT_M):
+def actor_heights_px(cameras: Sequence[Camera], height_m: float = ACTOR_HEIGHT_M) -> list[float | None]:
     """Projected height (px) per camera of a vertical ``height_m`` segment centred on the
     rig's centre (:func:`rig_centre`; world Z up); None for a camera it is not in front of."""
     c = rig_centre(cameras)
@@ -330,7 +358,7 @@ def actor_heights_px(cameras, height_m=ACTOR_HEIGHT_M):
     return out
 
 
-def pixel_scale(cameras, tuned=TUNED_ACTOR_PX):
+def pixel_scale(cameras: Sequence[Camera], tuned: Sequence[float] = TUNED_ACTOR_PX) -> float:
     """Factor for the tracker's pixel tolerances (``TrackerConfig.pixel_scale``): the
     actor's median projected height over the cameras (:func:`actor_heights_px`) over the
     top of ``tuned`` when he is taller, else 1.  Unscaled, the thresholds flag a large
@@ -345,7 +373,7 @@ def pixel_scale(cameras, tuned=TUNED_ACTOR_PX):
     return max(1.0, m / tuned[1])
 
 
-def with_pixel_scale(config, cameras):
+def with_pixel_scale(config: TrackerConfig | None, cameras: Sequence[Camera]) -> TrackerConfig:
     """``config`` (TrackerConfig or None) with ``pixel_scale`` from :func:`pixel_scale`
     unless it was set."""
     cfg = config or TrackerConfig()
@@ -354,7 +382,8 @@ def with_pixel_scale(config, cameras):
     return cfg
 
 
-def take_config(config, cameras, sources):
+def take_config(config: TrackerConfig | None, cameras: Sequence[Camera],
+                sources: Iterable[AnySource] | None) -> TrackerConfig:
     """The tracker configuration of a take, the same from the command line and Blender:
     ``config`` (TrackerConfig or None) with the pixel tolerances of :func:`with_pixel_scale`
     for ``cameras`` (at the working resolution) and ``fps`` from the first footage that
@@ -364,7 +393,8 @@ def take_config(config, cameras, sources):
     return dataclasses.replace(cfg, fps=fps) if fps else cfg
 
 
-def working_cameras(cameras, actor_px=WORK_ACTOR_PX):
+def working_cameras(cameras: Sequence[Camera],
+                    actor_px: float | None = WORK_ACTOR_PX) -> tuple[list[Camera], list[float]]:
     """(cameras at the working resolution, scale per camera).
 
     A camera in which a 1.75 m actor at the rig's centre would be taller than
@@ -384,7 +414,9 @@ def working_cameras(cameras, actor_px=WORK_ACTOR_PX):
     return cams, scales
 
 
-def working_rig(cameras, sources, plates=None, actor_px=WORK_ACTOR_PX):
+def working_rig(cameras: Sequence[Camera], sources: Sequence[AnySource],
+                plates: Sequence[AnySource | None] | None = None, actor_px: float | None = WORK_ACTOR_PX,
+                ) -> tuple[list[Camera], list[AnySource], Sequence[AnySource | None] | None, list[float]]:
     """Cameras, footage and plates at the working resolution.
 
     The cameras are :func:`working_cameras`'; the frames (and plates) of a scaled camera
@@ -397,7 +429,9 @@ def working_rig(cameras, sources, plates=None, actor_px=WORK_ACTOR_PX):
     return cams, srcs, pls, scales
 
 
-def scaled_sources(work_cams, scales, sources, plates=None):
+def scaled_sources(work_cams: Sequence[Camera], scales: Sequence[float], sources: Sequence[AnySource],
+                   plates: Sequence[AnySource | None] | None = None,
+                   ) -> tuple[list[AnySource], Sequence[AnySource | None] | None]:
     """``(sources, plates)`` of :func:`working_rig`: those of cameras with a scale below 1
     wrapped to resize their frames to the working camera's size."""
     from .video import ScaledSource
@@ -414,7 +448,10 @@ def scaled_sources(work_cams, scales, sources, plates=None):
 RIG_SHIFT_FRACTION = 0.01
 
 
-def check_rig(cameras, sources, frames, joints, bgs, segmenter=False, mode="auto", n_frames=8, read_images=None):
+def check_rig(cameras: Sequence[Camera], sources: Sequence[AnySource], frames: Iterable[int],
+              joints: Mapping[str, ArrayLike], bgs: Sequence[BackgroundModel | None], segmenter: bool = False,
+              mode: str = "auto", n_frames: int = 8, read_images: Callable[[int], Sequence[np.ndarray]] | None = None,
+              ) -> tuple[Sequence[Camera], dict[str, Any] | None]:
     """The rig checked, and refined if asked, on the take's silhouettes before tracking
     (``core.rig_refine``).
 
@@ -471,7 +508,7 @@ def check_rig(cameras, sources, frames, joints, bgs, segmenter=False, mode="auto
     return cameras, rep
 
 
-def rotate_rig(cameras, rotations):
+def rotate_rig(cameras: Iterable[Camera], rotations: Iterable[ArrayLike]) -> list[Camera]:
     """``cameras`` (any resolution) turned by ``check_rig``'s rotations about their centres."""
     out = []
     for c, Rd in zip(cameras, rotations):
@@ -485,9 +522,13 @@ def rotate_rig(cameras, rotations):
 MAX_MODEL_LENGTH_MISMATCH = 0.10
 
 
-def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=17, config=None,
-                 skel=None, body=None, pose0=None, bgs=None, work_actor_px=WORK_ACTOR_PX, model_prior=True,
-                 segmenter="auto", refine_rig="off"):
+def track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], frames: Sequence[int],
+                 init_joints: Mapping[str, ArrayLike] | None = None, plates: Sequence[AnySource | None] | None = None,
+                 model: int = 17, config: TrackerConfig | None = None, skel: sk.Skeleton | None = None,
+                 body: bd.Body | None = None, pose0: sk.Pose | None = None,
+                 bgs: Sequence[BackgroundModel | None] | None = None, work_actor_px: float | None = WORK_ACTOR_PX,
+                 model_prior: bool = True, segmenter: str | bool | None = "auto", refine_rig: str = "off",
+                 ) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
@@ -517,7 +558,9 @@ def track_frames(cameras, sources, frames, init_joints=None, plates=None, model=
                           segmenter=segmenter)
 
 
-def take_start(skel=None, body=None, pose0=None, init_joints=None, model=17, check_lengths=True):
+def take_start(skel: sk.Skeleton | None = None, body: bd.Body | None = None, pose0: sk.Pose | None = None,
+               init_joints: Mapping[str, ArrayLike] | None = None, model: int = 17, check_lengths: bool = True,
+               ) -> tuple[sk.Skeleton, bd.Body, sk.Pose, float | None]:
     """The skeleton, cones and first pose a take starts from, the same for the command line
     (:func:`track_frames`) and Blender's track job: ``(skel, body, pose0, rms)``.
 
@@ -551,14 +594,18 @@ def take_start(skel=None, body=None, pose0=None, init_joints=None, model=17, che
 @dataclass
 class TakeStart:
     """What :func:`prepare_take` found before the first frame."""
-    cameras: list                 #: the cameras to track with (refined when the rig was refined)
-    bgs: list                     #: one background model per camera (None: the segmenter's masks instead)
-    config: object                #: the TrackerConfig of the take (:func:`take_config`)
-    rig: dict = None              #: :func:`check_rig`'s report (the rig checked / refined), or None
+    cameras: list[Camera]         #: the cameras to track with (refined when the rig was refined)
+    bgs: list[BackgroundModel | None]  #: one background model per camera (None: the segmenter's masks instead)
+    config: TrackerConfig         #: the TrackerConfig of the take (:func:`take_config`)
+    rig: dict[str, Any] | None = None  #: :func:`check_rig`'s report (the rig checked / refined), or None
 
 
-def prepare_take(cameras, sources, frames, skel, pose0, plates=None, init_joints=None, config=None, bgs=None,
-                 segmenter="auto", refine_rig="off", read_images=None):
+def prepare_take(cameras: Sequence[Camera], sources: Sequence[AnySource], frames: Sequence[int], skel: sk.Skeleton,
+                 pose0: sk.Pose, plates: Sequence[AnySource | None] | None = None,
+                 init_joints: Mapping[str, ArrayLike] | None = None, config: TrackerConfig | None = None,
+                 bgs: Sequence[BackgroundModel | None] | None = None, segmenter: str | bool | None = "auto",
+                 refine_rig: str = "off",
+                 read_images: Callable[[int], Sequence[np.ndarray]] | None = None) -> TakeStart:
     """Everything a take does between its inputs and its first frame, the same for the
     command line (:func:`track_frames`) and Blender's track job
     (``blender.take_inputs.track_take``): returns a :class:`TakeStart`.
@@ -603,7 +650,7 @@ def prepare_take(cameras, sources, frames, skel, pose0, plates=None, init_joints
     return TakeStart(list(cameras), bgs, cfg, rig)
 
 
-def segmenter_on(segmenter, plates):
+def segmenter_on(segmenter: str | bool | None, plates: Sequence[AnySource | None] | None) -> bool:
     """Whether the learned person segmenter (``core.detector``) finds the silhouettes:
     ``"on"`` (an error if it cannot run here), ``"off"``, or ``"auto"``: on when it can run
     and no empty plate was given (with plates, the plates decide: the segmenter is not
@@ -621,8 +668,12 @@ def segmenter_on(segmenter, plates):
     return detector.available() and learnt_from_take(plates)
 
 
-def track_loop(tracker, state, frames, read_images, cameras, bgs, pose0, plates=None, init_joints=None,
-               cancel=None, model_prior=True, segmenter="auto"):
+def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
+               read_images: Callable[[int], Sequence[np.ndarray]], cameras: Sequence[Camera],
+               bgs: Sequence[BackgroundModel | None], pose0: sk.Pose, plates: Sequence[AnySource | None] | None = None,
+               init_joints: Mapping[str, ArrayLike] | None = None, cancel: threading.Event | None = None,
+               model_prior: bool = True, segmenter: str | bool | None = "auto",
+               ) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
     """The per-frame loop of :func:`track_frames` and of Blender's track job: for each of
     ``frames``, ``read_images(frame)`` (one image per camera), silhouettes and edges
     (:func:`observe`), the first frame initialised from ``pose0`` (the cones sized, a lost
@@ -701,7 +752,7 @@ class _closing:
 BVH_SEGMENTS = tuple(i for i, s in enumerate(sk.SEGMENTS) if s[3] is not None)
 
 
-def bvh_arrays(skel, poses):
+def bvh_arrays(skel: sk.Skeleton, poses: Sequence[sk.Pose]) -> tuple[BvhSkeleton, np.ndarray, np.ndarray]:
     """H-Anim BVH of tracked poses: (BvhSkeleton, root_positions (F,3), local_rotations (F,J,3,3)).
 
     Twist frames of the gimbal split are merged into their joint (a BVH joint has a full
@@ -747,7 +798,7 @@ def _rounded(v, digits=3):
     return round(float(v), digits) if np.isfinite(v) else None
 
 
-def json_safe(obj):
+def json_safe(obj: Any) -> Any:
     """``obj`` (dicts, lists, tuples, numbers, strings, None) with every float that is not
     finite made None: strict JSON has no NaN or Infinity (Python's ``json`` would write
     them, and browsers' and most languages' parsers refuse the file)."""
@@ -760,7 +811,7 @@ def json_safe(obj):
     return obj
 
 
-def confidence_report(state, digits=3):
+def confidence_report(state: TakeResult, digits: int = 3) -> dict[str, Any]:
     """report.json's confidence entries of a take: ``joint_confidence`` (per frame, joint
     name -> value), ``joint_confidence_mean`` (per joint over the take), ``cone_confidence``
     (per frame, cone name -> value; None for a frame without one).  Values rounded."""
@@ -776,7 +827,9 @@ def confidence_report(state, digits=3):
     }
 
 
-def write_take_outputs(state, out_dir, fps, cameras, resolution, extra_report=None, frame_offset=0):
+def write_take_outputs(state: TakeResult, out_dir: str | os.PathLike, fps: float, cameras: Sequence[Camera],
+                       resolution: Iterable[int], extra_report: Mapping[str, Any] | None = None,
+                       frame_offset: int = 0) -> dict[str, Any]:
     """Write take.trc, take.bvh, report.json, the joint confidence beside the TRC
     (``take_confidence.csv``, :func:`core.confidence.write_confidence_csv`) and the actor's
     body model (``BODY_MODEL_FILE``, :func:`core.sizing.save_body_model`) into ``out_dir``

@@ -3,9 +3,13 @@
 Drawn with OpenCV only (no plotting library): PNG images plus one ``report.html`` that
 shows them, so a person looks at pictures rather than reading numbers.
 """
+from __future__ import annotations
+
 import html
 import json
 import os
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -14,6 +18,12 @@ from . import skeleton as sk
 from .cost import visible_rim_samples
 from .fileio import atomic_path, atomic_write_text
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .body import Body
+    from .camera import Camera
+
 GREEN, GREY, RED, BLUE = (60, 220, 60), (150, 150, 150), (40, 40, 230), (230, 120, 30)
 #: visible rims of cones the images support poorly (``confidence`` of :func:`draw_model`):
 #: orange under ``CONF_FAIR``, magenta under ``CONF_LOW`` (not red: the ground truth is)
@@ -21,7 +31,7 @@ ORANGE, MAGENTA = (0, 150, 255), (200, 0, 230)
 CONF_FAIR, CONF_LOW = 0.5, 0.25
 
 
-def rim_colour(confidence=None):
+def rim_colour(confidence: float | None = None) -> tuple[int, int, int]:
     """Colour of a cone's visible rims: green, or by its confidence (:data:`CONF_FAIR`,
     :data:`CONF_LOW`) when one is given."""
     if confidence is None or not np.isfinite(confidence) or confidence >= CONF_FAIR:
@@ -29,7 +39,9 @@ def rim_colour(confidence=None):
     return ORANGE if confidence >= CONF_LOW else MAGENTA
 
 
-def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None, confidence=None):
+def draw_model(img: np.ndarray, skel: sk.Skeleton, body: Body, pose: sk.Pose, cam: Camera, n: int = 8,
+               joints: ArrayLike | None = None, gt: ArrayLike | None = None,
+               confidence: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
     """Draw the pose's projected rims on a copy of ``img`` (BGR): visible green, hidden grey;
     joints (J,3) estimated in blue, ground truth (J,3) in red when given.  ``confidence``
     (C,) per cone (``core.confidence``, the frame's ``cone_confidence``): the visible rims
@@ -63,7 +75,7 @@ def draw_model(img, skel, body, pose, cam, n=8, joints=None, gt=None, confidence
     return out
 
 
-def crop_to_points(img, cam, points, margin=0.3):
+def crop_to_points(img: np.ndarray, cam: Camera, points: ArrayLike, margin: float = 0.3) -> np.ndarray:
     """Crop ``img`` to the projection of ``points`` (J,3) plus ``margin`` of the box size
     (the actor fills the tile instead of a corner of a wide view)."""
     P = np.asarray(points, float)
@@ -83,7 +95,9 @@ def crop_to_points(img, cam, points, margin=0.3):
     return img[c:d, a:b]
 
 
-def plot_series(series, labels, size=(900, 320), title="", ylabel="", colors=None, marks=()):
+def plot_series(series: Sequence[Sequence[float] | np.ndarray], labels: Sequence[str],
+                size: tuple[int, int] = (900, 320), title: str = "", ylabel: str = "",
+                colors: Sequence[tuple[int, int, int]] | None = None, marks: Iterable[float] = ()) -> np.ndarray:
     """A line plot as a BGR image.  series: list of (F,) arrays; marks: x positions to flag."""
     w, h = size
     img = np.full((h, w, 3), 255, np.uint8)
@@ -117,7 +131,7 @@ def plot_series(series, labels, size=(900, 320), title="", ylabel="", colors=Non
     return img
 
 
-def write_png(path, img):
+def write_png(path: str | os.PathLike, img: np.ndarray) -> None:
     with atomic_path(path) as tmp:
         if not cv2.imwrite(tmp if tmp.endswith(".png") else tmp + ".png", img):
             raise OSError(f"cannot write {path}")
@@ -125,7 +139,8 @@ def write_png(path, img):
             os.replace(tmp + ".png", tmp)
 
 
-def write_html(path, title, figures, table):
+def write_html(path: str | os.PathLike, title: str, figures: Iterable[tuple[str, str]],
+               table: Mapping[str, Any]) -> None:
     """figures: list of (caption, relative png path); table: dict of figures to print."""
     rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_fmt(v))}</td></tr>"
                    for k, v in table.items())

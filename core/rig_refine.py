@@ -21,9 +21,16 @@ see ``docs/benchmarks.md``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
 
 
 def _voxels(lo, hi, step):
@@ -66,7 +73,7 @@ def _shifted_iou(a, b, dx, dy):
     return inter / union if union else 0.0
 
 
-def rotate_camera(cam, shift_px):
+def rotate_camera(cam: Camera, shift_px: Iterable[float]) -> Camera:
     """``cam`` rotated about its centre so that its image moves by ``shift_px`` (dx, dy)
     at the principal point (a point seen at (u, v) is then seen near (u + dx, v + dy))."""
     dx, dy = (float(s) for s in shift_px)
@@ -79,7 +86,8 @@ def rotate_camera(cam, shift_px):
     return dataclasses.replace(cam, R=R, t=-R @ cam.center)
 
 
-def candidate_voxels(cameras, silhouettes, region, voxel=0.015, margin_px=48):
+def candidate_voxels(cameras: Sequence[Camera], silhouettes: Iterable[Sequence[np.ndarray]],
+                     region: tuple[ArrayLike, ArrayLike], voxel: float = 0.015, margin_px: int = 48) -> np.ndarray:
     """The voxels of ``region`` that can be in some camera's others' hull: inside all
     cameras' silhouettes but one, each grown by ``margin_px``, on some frame (the search
     of :func:`rig_agreement` on the rest is then faster and finds the same)."""
@@ -97,7 +105,9 @@ def candidate_voxels(cameras, silhouettes, region, voxel=0.015, margin_px=48):
     return V[keep]
 
 
-def rig_agreement(cameras, silhouettes, region, voxel=0.015, search_px=24, close_px=3, voxels=None):
+def rig_agreement(cameras: Sequence[Camera], silhouettes: Sequence[Sequence[np.ndarray]],
+                  region: tuple[ArrayLike, ArrayLike], voxel: float = 0.015, search_px: int = 24, close_px: int = 3,
+                  voxels: np.ndarray | None = None) -> list[dict[str, Any]]:
     """How well each camera's silhouettes agree with the other cameras'.
 
     cameras: list of Camera; silhouettes: list over frames of a list over cameras of bool
@@ -165,7 +175,7 @@ MIN_GAIN = 0.015
 REFINE_GAIN = 0.002
 
 
-def evident_shift(a, min_gain=MIN_GAIN):
+def evident_shift(a: Mapping[str, Any], min_gain: float = MIN_GAIN) -> np.ndarray:
     """A camera's shift from :func:`rig_agreement` if its gain in agreement is evidence,
     else (0, 0)."""
     return np.asarray(a["shift_px"], float) if a["iou_shifted"] - a["iou"] >= min_gain else np.zeros(2)
@@ -199,7 +209,9 @@ def _halves(cams, silhouettes, region, ag, iterations, tol_px, min_gain, kw):
     return cams, total, ag
 
 
-def refine_rig(cameras, silhouettes, region, iterations=None, tol_px=1.0, min_gain=REFINE_GAIN, **kw):
+def refine_rig(cameras: Sequence[Camera], silhouettes: Sequence[Sequence[np.ndarray]],
+               region: tuple[ArrayLike, ArrayLike], iterations: int | None = None, tol_px: float = 1.0,
+               min_gain: float = REFINE_GAIN, **kw: Any) -> tuple[list[Camera], dict[str, Any]]:
     """Cameras rotated about their centres until their silhouettes agree best
     (:func:`rig_agreement`; the sum over the cameras of their agreement, unshifted).
 

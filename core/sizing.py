@@ -39,8 +39,13 @@ visibility, the retained samples and the normal directions are frozen during one
 linearisation (they are piecewise constant), exactly like the visibility in
 core/cost.py; images are BGR, read as float colours 0..255.
 """
+from __future__ import annotations
+
 import json
+import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -54,6 +59,13 @@ from .fileio import atomic_write_text, read_json
 from .joint_fit import fit_pose_to_joints, fit_skeleton_to_joints
 from .lm import least_squares_lm
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .camera import Camera
+    from .cost import CameraObs
+    from .tracker import Tracker
+
 # ============================================================================ skeleton from joints
 
 #: length parameters fitted by :func:`fit_skeleton_multi` (symmetric: one per L/R pair)
@@ -62,7 +74,7 @@ LENGTH_PARAMS = ("thigh", "shin", "upper_arm", "forearm", "hip_width", "shoulder
 _SPINE_KEYS = ("abdomen_offset", "abdomen", "thorax")
 
 
-def lengths_from_params(p, base):
+def lengths_from_params(p: Iterable[float], base: Mapping[str, float]) -> dict[str, float]:
     """Full skeleton length dict from the fitted parameter vector ``p`` (len(LENGTH_PARAMS),).
 
     ``spine`` is the pelvis-origin -> neck-base distance, shared among abdomen_offset,
@@ -84,7 +96,7 @@ def lengths_from_params(p, base):
     return L
 
 
-def params_from_lengths(L):
+def params_from_lengths(L: Mapping[str, float]) -> np.ndarray:
     """Inverse of :func:`lengths_from_params` (the ``spine`` sum and the measured keys)."""
     d = dict(L)
     d["spine"] = sum(L[k] for k in _SPINE_KEYS)
@@ -102,7 +114,9 @@ def _joint_residuals(skel, poses, xs, frames, names):
     return np.concatenate(r), kins, segs
 
 
-def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, prior_lengths=1e-2):
+def fit_skeleton_multi(joint_frames: Sequence[Mapping[str, ArrayLike]], skel0: sk.Skeleton | None = None,
+                       iters: int = 25, prior_angles: float = 1e-3, prior_lengths: float = 1e-2,
+                       ) -> tuple[sk.Skeleton, list[sk.Pose], float]:
     """Fit segment lengths and per-frame poses jointly to 3-D joint centres.
 
     joint_frames : list of F dicts joint name -> (3,) metres (triangulated markers or
@@ -186,7 +200,8 @@ def fit_skeleton_multi(joint_frames, skel0=None, iters=25, prior_angles=1e-3, pr
 
 # ============================================================================ model <-> file
 
-def save_body_model(path, skel, body, extra=None):
+def save_body_model(path: str | os.PathLike, skel: sk.Skeleton, body: bd.Body,
+                    extra: dict[str, Any] | None = None) -> None:
     """Write the sized model (segment lengths + cones) as JSON, atomically."""
     d = {"format": "markerless_mocap.body_model", "version": 1,
          "segment_lengths_m": {k: float(v) for k, v in skel.lengths.items()},
@@ -196,7 +211,7 @@ def save_body_model(path, skel, body, extra=None):
     atomic_write_text(path, json.dumps(d, indent=1))
 
 
-def load_body_model(path):
+def load_body_model(path: str | os.PathLike) -> tuple[sk.Skeleton, bd.Body]:
     """Read a file written by :func:`save_body_model` -> (Skeleton, Body)."""
     d = read_json(path, "body model")
     if not isinstance(d, dict) or d.get("format") != "markerless_mocap.body_model":
@@ -222,7 +237,8 @@ def load_body_model(path):
 
 # ============================================================================ sizing Jacobian
 
-def rim_size_jacobian(R, o, a, b, k, h, C, n=8):
+def rim_size_jacobian(R: np.ndarray, o: np.ndarray, a: np.ndarray, b: np.ndarray, k: np.ndarray, h: np.ndarray,
+                      C: np.ndarray, n: int = 8) -> tuple[rm.Rims, np.ndarray]:
     """Rim samples and their derivative with respect to the cone sizes (a, b, k).
 
     R (C,3,3), o (C,3), a, b, k, h (C,) cones; C (3,) camera centre.
@@ -292,7 +308,8 @@ def _sym_groups(names, symmetric):
     return groups
 
 
-def rim_normals(cam, P, axis_pts, P_other_end):
+def rim_normals(cam: Camera, P: np.ndarray, axis_pts: np.ndarray,
+                P_other_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit image normals (M, 2) of projected rim samples, pointing away from the cone axis.
 
     P (M, 3) rim samples, axis_pts (M, 3) the cone-axis point at the same height,
@@ -318,7 +335,8 @@ class SampleSet:
     half_width: np.ndarray        #: (M,) projected distance rim -> axis (px)
 
 
-def select_samples(skel, body, pose, obs, cfg):
+def select_samples(skel: sk.Skeleton, body: bd.Body, pose: sk.Pose, obs: Sequence[CameraObs],
+                   cfg: SizingConfig) -> list[SampleSet]:
     """Retained rim samples of every camera of one frame: visible, cone not end-on, away
     from other cones' projected contours, inside the image.  Returns list of SampleSet."""
     kin = sk.forward_kinematics(skel, pose)
@@ -386,7 +404,8 @@ def select_samples(skel, body, pose, obs, cfg):
 
 # ============================================================================ silhouette widths
 
-def silhouette_width_sizing(skel, body, frames, cfg=None):
+def silhouette_width_sizing(skel: sk.Skeleton, body: bd.Body, frames: Iterable[tuple[sk.Pose, Sequence[CameraObs]]],
+                            cfg: SizingConfig | None = None) -> tuple[bd.Body, dict[str, tuple[float, int]]]:
     """First sizing stage: scale each cone's semi-axes so the projected model widths
     match the silhouette widths.
 
@@ -465,7 +484,9 @@ class ColourCost:
     d r / d q.flatten().
     """
 
-    def __init__(self, skel, body, frames, cfg=None):
+    def __init__(self, skel: sk.Skeleton, body: bd.Body,
+                 frames: Iterable[tuple[sk.Pose, Sequence[CameraObs], Iterable[np.ndarray]]],
+                 cfg: SizingConfig | None = None) -> None:
         self.cfg = cfg or SizingConfig()
         self.skel, self.body0 = skel, body
         self.groups = _sym_groups(body.names, self.cfg.symmetric)
@@ -474,10 +495,10 @@ class ColourCost:
         self.frozen = None
         self.q0 = self.params(body)
 
-    def params(self, body):
+    def params(self, body: bd.Body) -> np.ndarray:
         return np.array([[body.a[g[0]], body.b[g[0]], body.taper[g[0]]] for g in self.groups])
 
-    def body_for(self, q):
+    def body_for(self, q: ArrayLike) -> bd.Body:
         b = self.body0.copy()
         q = np.asarray(q, float).reshape(-1, 3)
         for gi, g in enumerate(self.groups):
@@ -486,13 +507,13 @@ class ColourCost:
                 b.k[i] = (q[gi, 2] - 1) / b.h[i]
         return b
 
-    def freeze(self, q):
+    def freeze(self, q: ArrayLike) -> int:
         body = self.body_for(q)
         self.frozen = [select_samples(self.skel, body, pose, obs, self.cfg)
                        for pose, obs, _ in self.frames]
         return sum(len(s.flat) for sets in self.frozen for s in sets)
 
-    def __call__(self, q, jac=True):
+    def __call__(self, q: ArrayLike, jac: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         cfg = self.cfg
         body = self.body_for(q)
         G = len(self.groups)
@@ -543,7 +564,9 @@ class ColourCost:
         return (r, np.concatenate(Js, 0)) if jac else (r, None)
 
 
-def colour_sizing(skel, body, frames, cfg=None):
+def colour_sizing(skel: sk.Skeleton, body: bd.Body,
+                  frames: Iterable[tuple[sk.Pose, Sequence[CameraObs], Iterable[np.ndarray]]],
+                  cfg: SizingConfig | None = None) -> tuple[bd.Body, dict[str, Any]]:
     """Minimise :class:`ColourCost` over (a, b, taper) of every group by LM (samples
     re-selected each iteration: :func:`core.lm.least_squares_lm`'s ``on_iteration``, which
     stops when none is left).  6 trials per iteration, damping 1e-2, /3 (at least 1e-6)
@@ -570,7 +593,9 @@ def colour_sizing(skel, body, frames, cfg=None):
     return cost.body_for(q), {"cost_history": info["cost_history"], "groups": len(cost.groups)}
 
 
-def size_body(tracker, frames, rounds=2, cfg=None, colour=True):
+def size_body(tracker: Tracker, frames: Sequence[tuple[sk.Pose, Sequence[CameraObs], Sequence[np.ndarray | None]]],
+              rounds: int = 2, cfg: SizingConfig | None = None,
+              colour: bool = True) -> tuple[bd.Body, list[sk.Pose], dict[str, Any]]:
     """Alternate pose fits and size fits (thesis §5.5.4), then freeze the sizes.
 
     tracker : core.tracker.Tracker (its ``body`` is replaced by the sized one);

@@ -36,14 +36,27 @@ single image file (one frame).  ``fps`` is the ``fps`` argument (default 30.0;
 pass ``None`` for unknown).  The size is taken from the first image; a later
 image of another size raises FootageError when read.
 """
+from __future__ import annotations
+
 import glob
 import os
 import re
+from collections.abc import Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from .errors import FootageError, MocapInputError
+
+if TYPE_CHECKING:
+    from typing import TypeAlias
+
+    from .camera import Camera
+
+    #: what frames are read from: one camera's footage, resized or offset (same ``read``,
+    #: ``close``, ``frame_count``, ``fps``, ``size``, ``path``)
+    AnySource: TypeAlias = "FrameSource | ScaledSource | OffsetSource"
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".exr", ".webp",
                     ".ppm", ".pgm", ".jp2")
@@ -51,7 +64,7 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".exr", ".
 _PRINTF_RE = re.compile(r"%(0?)(\d*)d")
 
 
-def natural_key(s):
+def natural_key(s: str) -> list[int | str]:
     """Sort key that orders embedded integers numerically ('a2' < 'a10')."""
     parts = re.split(r"(\d+)", s)
     return [int(p) if p.isdigit() else p.lower() for p in parts]
@@ -127,7 +140,7 @@ class FrameSource:
 
     SEEK_CHECK_FRAME = 37
 
-    def __init__(self, path, fps=30.0, forward_skip=16):
+    def __init__(self, path: str | os.PathLike, fps: float | None = 30.0, forward_skip: int = 16) -> None:
         self.path = os.fspath(path)
         self.forward_skip = int(forward_skip)
         self._cap = None
@@ -271,7 +284,7 @@ class FrameSource:
         return img
 
     # -- public ------------------------------------------------------------------
-    def read(self, i):
+    def read(self, i: int) -> np.ndarray:
         """Frame ``i`` (0-based; negative counts from the end) as uint8 (H, W, 3) BGR."""
         i = int(i)
         if i < 0:
@@ -291,7 +304,7 @@ class FrameSource:
         self._pos = i + 1
         return frame
 
-    def frames(self, frame_range=None):
+    def frames(self, frame_range: Iterable[int] | None = None) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(i, frame)`` for i in ``frame_range`` (a range; default all)."""
         rng = range(self.frame_count) if frame_range is None else frame_range
         for i in rng:
@@ -304,7 +317,7 @@ class FrameSource:
     def __len__(self):
         return self.frame_count
 
-    def close(self):
+    def close(self) -> None:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
@@ -333,22 +346,23 @@ class ScaledSource:
     (``cv2.INTER_AREA``, the pixel-centre convention of ``core.camera.Camera.resized``).
     Passes ``frame_count``, ``fps`` and ``path`` through; ``close()`` closes the source."""
 
-    def __init__(self, src, size):
+    def __init__(self, src: AnySource, size: Sequence[float]) -> None:
         self.src = src
         self.size = (int(size[0]), int(size[1]))
         self.frame_count = src.frame_count
         self.fps = getattr(src, "fps", None)
         self.path = getattr(src, "path", None)
 
-    def read(self, i):
+    def read(self, i: int) -> np.ndarray:
         return cv2.resize(self.src.read(i), self.size, interpolation=cv2.INTER_AREA)
 
-    def close(self):
+    def close(self) -> None:
         self.src.close()
 
 
-def open_footage(paths, cameras=None, fps_tolerance=1e-3, fps=30.0, check_size=True,
-                  same_length=True):
+def open_footage(paths: Sequence[str | os.PathLike] | dict[str, str | os.PathLike],
+                 cameras: Sequence[Camera] | None = None, fps_tolerance: float = 1e-3, fps: float | None = 30.0,
+                 check_size: bool = True, same_length: bool = True) -> list[FrameSource]:
     """Open one FrameSource per camera and check that the footage is consistent.
 
     Parameters
@@ -439,19 +453,19 @@ class OffsetSource:
     take's first frame).  Passes ``size``, ``fps`` and ``path`` through; ``close()``
     closes the source."""
 
-    def __init__(self, src, offset, frame_count):
+    def __init__(self, src: AnySource, offset: int, frame_count: int) -> None:
         self.src, self.offset, self.frame_count = src, int(offset), int(frame_count)
         self.size = src.size
         self.fps = getattr(src, "fps", None)
         self.path = getattr(src, "path", None)
 
-    def read(self, i):
+    def read(self, i: int) -> np.ndarray:
         if not 0 <= i < self.frame_count:
             raise FootageError(f"{self.path}: take frame {i} is outside the {self.frame_count} frames "
                                f"every camera has")
         return self.src.read(int(i) + self.offset)
 
-    def close(self):
+    def close(self) -> None:
         self.src.close()
 
 
@@ -461,7 +475,8 @@ class OffsetSource:
 MAX_LENGTH_MISMATCH = 0.10
 
 
-def common_frames(names, counts, offsets=None, how="give each camera's frame offset"):
+def common_frames(names: Sequence[str], counts: Iterable[int], offsets: Sequence[int] | None = None,
+                  how: str = "give each camera's frame offset") -> tuple[int, int, str | None]:
     """``(lo, hi, note)``: the take frames ``lo <= f < hi`` that every camera has, when
     camera ``c``'s footage frame ``f + offsets[c]`` is take frame ``f`` (offsets default
     0: the footage starts together), and a note when the cameras' lengths differ.
@@ -495,7 +510,8 @@ def common_frames(names, counts, offsets=None, how="give each camera's frame off
     return lo, hi, note
 
 
-def align_footage(names, sources, offsets=None, how="give each camera's frame offset"):
+def align_footage(names: Sequence[str], sources: Sequence[AnySource], offsets: Iterable[int] | None = None,
+                  how: str = "give each camera's frame offset") -> tuple[list[AnySource], str | None]:
     """``(sources, note)``: each FrameSource seen from the take's first common frame
     (:func:`common_frames`; offsets >= 0), all ``hi - lo`` frames long."""
     offsets = list(offsets) if offsets is not None else [0] * len(sources)
@@ -512,7 +528,8 @@ def align_footage(names, sources, offsets=None, how="give each camera's frame of
 DEFAULT_FPS = 30.0
 
 
-def take_fps(names, sources, fps=None, default=DEFAULT_FPS, how="give the frame rate"):
+def take_fps(names: Iterable[str], sources: Sequence[AnySource], fps: float | None = None,
+             default: float = DEFAULT_FPS, how: str | None = "give the frame rate") -> tuple[float, list[str]]:
     """``(fps, notes)``: the take's frame rate, written on every source (``.fps``).
 
     ``fps`` given (a user's setting): it is the take's, and each video whose container
@@ -557,7 +574,7 @@ def _edge_slack(side):
     return min(EDGE_SLACK_PX, EDGE_SLACK_FRACTION * side)
 
 
-def fit_camera_to_footage(cam, size, what="footage"):
+def fit_camera_to_footage(cam: Camera, size: Sequence[float], what: str = "footage") -> tuple[Camera, str | None]:
     """``(camera, note)``: ``cam`` (core.camera.Camera) describing images of ``size`` (w, h).
 
     Real footage often disagrees with its calibration's image size.  In order:
@@ -613,7 +630,8 @@ def fit_camera_to_footage(cam, size, what="footage"):
                        f"pixels{hint}")
 
 
-def fit_cameras_to_footage(cameras, sources, what="footage"):
+def fit_cameras_to_footage(cameras: Iterable[Camera], sources: Iterable[AnySource],
+                           what: str = "footage") -> tuple[list[Camera], list[str]]:
     """``(cameras, notes)``: :func:`fit_camera_to_footage` for each camera and its source
     (a FrameSource, ``.size``); ``notes`` lists what was done (empty when every size
     matched)."""
@@ -626,7 +644,7 @@ def fit_cameras_to_footage(cameras, sources, what="footage"):
     return out, notes
 
 
-def open_plate(path, cam):
+def open_plate(path: str | os.PathLike, cam: Camera) -> tuple[FrameSource | ScaledSource, str | None]:
     """``(source, note)``: camera ``cam``'s empty-room plate ``path`` at the camera's image
     size.  A plate of the camera's size is read as it is (note None).  A plate that is
     the same picture at another resolution (the full-resolution plate of a proxy take) is
@@ -650,7 +668,7 @@ def open_plate(path, cam):
                        f"{want[0]}x{want[1]}: not the same picture at another resolution")
 
 
-def parse_frame_range(text, n):
+def parse_frame_range(text: str | None, n: int) -> range:
     """Parse ``"A:B"`` into ``range(A, B)`` over ``n`` frames (0-based, half-open).
 
     A or B may be empty (start / end); negative values count from the end
