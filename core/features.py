@@ -43,6 +43,22 @@ grey-level noise, its temporal standard deviation over the plate frames) there i
 nothing to compare and the weight stays 1:
 there a dark actor of the background's chroma is still taken for shadow.
 
+Denoising (``denoise``)
+-----------------------
+A camera's sensor noise is independent from pixel to pixel and frame to frame, so a
+per-pixel test against the plate meets it at every pixel: at 12 grey levels a dark actor
+against a grey floor is background here, foreground there.  With ``denoise="auto"`` (the
+default) the model measures the plate's grey-level temporal noise when it is fitted
+(``plate_noise``: the median over pixels of the standard deviation over the plate frames;
+0 for the studio's still renders, 3.5 for a noisy camera after H.264, 9 without
+compression) and smooths with a spatial sigma of ``noise / (2 sqrt(pi))`` px (:func:`denoise_sigma`: what takes white
+noise down to about one grey level; none below half a pixel, at most 2 px), edge-preserving:
+a bilateral filter whose colour sigma is ``DENOISE_COLOUR`` (5) times the noise, so an
+outline a few times the noise is kept sharp where a Gaussian would spread the actor into
+his shadow.  It is applied to the plate frames and every image the model is asked about,
+before the mixture, the probabilities and the texture test; the edges and grabCut see the
+image as it is.  A number instead of "auto" is that spatial sigma; 0 turns it off.
+
 Silhouette (``silhouette``)
 ---------------------------
 Threshold P > 0.5, drop specks; then (``refine=True``) cv2.grabCut initialised
@@ -105,6 +121,32 @@ def _as_bgr(img, what="image"):
 
 
 # --------------------------------------------------------------------------- background
+def _temporal_noise(frames):
+    """Grey-level temporal noise of still frames: the median over pixels of their standard
+    deviation over the frames (0 for a single frame)."""
+    if len(frames) < 2:
+        return 0.0
+    G = np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]).astype(np.float32)
+    return float(np.median(G.std(axis=0, ddof=1)))
+
+
+#: the residual grey-level noise the denoising aims at, and its largest spatial sigma (px)
+DENOISE_TARGET, DENOISE_MAX_SIGMA = 1.0, 2.0
+#: the bilateral filter's colour sigma, in units of the plate's grey-level noise: OpenCV
+#: weighs the L1 colour difference, which for two pixels of one colour is on average
+#: 3 x 0.8 x sqrt(2) x the channel noise (the grey noise / 0.67 for independent channels),
+#: 5 x the grey noise; a colour step well above it (an actor's outline) is kept
+DENOISE_COLOUR = 5.0
+
+
+def denoise_sigma(noise: float) -> float:
+    """The Gaussian (px) that takes white noise of std ``noise`` (grey levels) down to
+    :data:`DENOISE_TARGET`: a Gaussian of sigma s divides white noise by 2 s sqrt(pi);
+    0 below half a pixel (a clean camera), at most :data:`DENOISE_MAX_SIGMA`."""
+    s = float(noise) / (2.0 * np.sqrt(np.pi) * DENOISE_TARGET)
+    return 0.0 if s < 0.5 else min(s, DENOISE_MAX_SIGMA)
+
+
 class BackgroundModel:
     """Per-pixel Gaussian mixture of the empty plate, shadow-aware (module docstring).
 
@@ -115,7 +157,8 @@ class BackgroundModel:
     crossed the plate in one frame, or an actor when the model is learnt from the
     take itself, is not background.  shadow_texture, texture_radius (px),
     texture_min_std (grey levels), ncc_range, texture_noise_factor: the texture test that keeps a dark
-    actor of the background's chroma from passing for shadow (module docstring).
+    actor of the background's chroma from passing for shadow; denoise: "auto", or the
+    Gaussian's sigma (px) that smooths plates and images first, 0: none (module docstring).
     After ``fit``: ``means`` (K, H, W, 3) float32, ``sigmas`` (K, H, W) float32,
     ``weights`` (K, H, W) float32.
     """
@@ -123,7 +166,8 @@ class BackgroundModel:
     def __init__(self, n_components: int = 2, sigma_floor: float = 4.0, shadow_range: Sequence[float] = (0.4, 1.15),
                  shadow_prior: float = 0.5, fg_prior: float = 0.5, n_iter: int = 8, min_weight: float = 0.2,
                  shadow_texture: bool = True, texture_radius: int = 4, texture_min_std: float = 1.5,
-                 ncc_range: Sequence[float] = (0.3, 0.7), texture_noise_factor: float = 1.5) -> None:
+                 ncc_range: Sequence[float] = (0.3, 0.7), texture_noise_factor: float = 1.5,
+                 denoise: float | str = "auto") -> None:
         self.n_components = int(n_components)
         self.sigma_floor = float(sigma_floor)
         self.shadow_range = (float(shadow_range[0]), float(shadow_range[1]))
@@ -136,6 +180,11 @@ class BackgroundModel:
         self.texture_min_std = float(texture_min_std)
         self.ncc_range = (float(ncc_range[0]), float(ncc_range[1]))
         self.texture_noise_factor = float(texture_noise_factor)
+        if not (denoise == "auto" or float(denoise) >= 0):
+            raise MocapInputError(f"background model: denoise {denoise!r}: give 'auto' or a sigma >= 0 (px)")
+        self.denoise = denoise
+        self.denoise_sigma = 0.0        #: px, the Gaussian applied to plates and images (set by fit)
+        self.plate_noise = 0.0          #: the plate's grey-level noise as filmed (before the denoising)
         self.grey_noise = 0.0
         self.learnt_from_take = False   #: set by core.pipeline.background_models: may hold the actor
         self.means = self.sigmas = self.weights = None
@@ -156,6 +205,10 @@ class BackgroundModel:
                 raise MocapInputError(f"background plate frame {i} is {f.shape[1]}x{f.shape[0]},"
                                       f" frame 0 is {w}x{h}")
         T = len(frames)
+        self.plate_noise = _temporal_noise(frames)
+        self.denoise_sigma = (denoise_sigma(self.plate_noise) if self.denoise == "auto"
+                              else float(self.denoise))
+        frames = [self._smooth(f) for f in frames]
         K = max(1, min(self.n_components, T))
         X = np.stack([f.reshape(-1, 3) for f in frames], axis=1).astype(np.float32)  # (P,T,3)
         P = X.shape[0]
@@ -176,15 +229,24 @@ class BackgroundModel:
             wts[drop] = 0.0
             wts /= wts.sum(0, keepdims=True)
         self.weights = wts.reshape(K, h, w)
-        # the plate's own grey-level noise (temporal std, median over pixels): the texture
-        # test only trusts background texture clearly above it
-        if T > 1:
-            G = np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]).astype(np.float32)
-            self.grey_noise = float(np.median(G.std(axis=0, ddof=1)))
-        else:
-            self.grey_noise = 0.0
+        # the plate's own grey-level noise after the denoising (the texture test only
+        # trusts background texture clearly above it)
+        self.grey_noise = _temporal_noise(frames) if self.denoise_sigma > 0 else self.plate_noise
         self._cache = None
         return self
+
+    def denoised(self, img: np.ndarray) -> np.ndarray:
+        """``img`` (uint8 BGR) as the model sees it: through its denoising filter, or itself
+        when it has none (module docstring)."""
+        return self._smooth(_as_bgr(img))
+
+    def _smooth(self, img):
+        """``img`` through the model's edge-preserving denoising (itself when there is none):
+        a bilateral filter of spatial sigma ``denoise_sigma`` and colour sigma
+        :data:`DENOISE_COLOUR` times the plate's noise."""
+        if self.denoise_sigma <= 0:
+            return img
+        return cv2.bilateralFilter(img, -1, DENOISE_COLOUR * max(self.plate_noise, 1.0), self.denoise_sigma)
 
     def _em(self, X, K, floor2):
         """EM for an isotropic K-Gaussian mixture per pixel. X (P, T, 3)."""
@@ -234,9 +296,10 @@ class BackgroundModel:
             wt /= wt.sum(0, keepdims=True)
         return mu, var, wt
 
-    def foreground_probability(self, img: np.ndarray,
-                               direct: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    def foreground_probability(self, img: np.ndarray, direct: bool = False,
+                               denoised: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """P(actor | colour) per pixel: float32 (H, W) in [0, 1] (module docstring).
+        ``denoised``: ``img`` is :meth:`denoised`'s output already.
 
         ``direct``: also return the same posterior with the background explaining a pixel
         only as itself, not as its shadow (``(p, p_direct)``): a pixel with a low ``p`` but
@@ -251,13 +314,15 @@ class BackgroundModel:
                                   f"model is {w}x{h}")
         if self._cache is None:
             self._prepare()
+        if not denoised:
+            img = self._smooth(img)
         f = img.astype(np.float32)
         I0, I1, I2 = cv2.split(f)
         II = I0 * I0 + I1 * I1 + I2 * I2
         pbg = np.zeros((h, w), np.float32)
         pdir = np.zeros((h, w), np.float32) if direct else None
         lo, hi = self.shadow_range
-        tex = self.shadow_plausibility(img) if self.shadow_texture else None
+        tex = self._plausibility(img) if self.shadow_texture else None
         for m0, m1, m2, mm, inv_mm, inv2v, c_dir, c_sh in self._cache:
             dot = I0 * m0
             dot += I1 * m1
@@ -295,8 +360,11 @@ class BackgroundModel:
         background (dominant component) over (2r+1)^2 windows (module docstring)."""
         if self._cache is None:
             self._prepare()
+        return self._plausibility(self._smooth(_as_bgr(img)))
+
+    def _plausibility(self, img):
         mB, sB, B, r = self._tex
-        g = cv2.cvtColor(_as_bgr(img), cv2.COLOR_BGR2GRAY).astype(np.float32)
+        g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
         out = np.ones(g.shape, np.float32)
         # only where the image differs from the plate does the weight matter: compute it in
         # the bounding box of those pixels (padded by the window), 1 elsewhere
@@ -843,11 +911,15 @@ class ImageCues:
     """What one camera image gives before its silhouette is known (:func:`image_cues`): the
     foreground probability ``prob`` (float32 (H, W) or None), with a plate also ``direct``
     (``BackgroundModel.foreground_probability(direct=True)``'s second map), and the edge
-    strength (:func:`edge_strength`'s triple).  Computing them does not need the body
-    model's projection, so the tracker computes the next frame's while it fits this one."""
+    strength (:func:`edge_strength`'s triple), and ``image``, the image they were computed
+    on when the background model denoises it (``BackgroundModel.denoised``; None: the image
+    as given), which the silhouette and the edges then use too.  Computing them does not
+    need the body model's projection, so the tracker computes the next frame's while it fits
+    this one."""
     prob: np.ndarray | None = None
     direct: np.ndarray | None = None
     strength: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    image: np.ndarray | None = None
 
 
 def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, person_prob: ArrayLike | None = None,
@@ -856,9 +928,14 @@ def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, 
     foreground probability is the person segmenter's ``person_prob`` where no empty plate
     was given, else the background model's (with its direct-only map when ``prior``, the
     silhouette to be found around the model's projection, and a plate).  ``bg`` may be None
-    with ``prior`` or ``person_prob``."""
+    with ``prior`` or ``person_prob``.  A background model that denoises (a noisy camera:
+    ``BackgroundModel.denoise``) gives every cue from the denoised image, kept as the cues'
+    ``image``."""
     img = _as_bgr(img)
     plate = bg is not None and not bg.learnt_from_take
+    den = None
+    if bg is not None and bg.denoise_sigma > 0:
+        img = den = bg.denoised(img)
     prob = direct = None
     if person_prob is not None and not plate:
         prob = np.asarray(person_prob, np.float32)
@@ -867,14 +944,14 @@ def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, 
                                   f"the image {img.shape[:2]}")
     elif prior:
         if plate:
-            prob, direct = bg.foreground_probability(img, direct=True)
+            prob, direct = bg.foreground_probability(img, direct=True, denoised=True)
         elif bg is not None:
-            prob = bg.foreground_probability(img)
+            prob = bg.foreground_probability(img, denoised=True)
     else:
         if bg is None:
             raise MocapInputError("compute_features: needs a background model or a silhouette")
-        prob = bg.foreground_probability(img)
-    return ImageCues(prob, direct, edge_strength(img, sigma, rho))
+        prob = bg.foreground_probability(img, denoised=True)
+    return ImageCues(prob, direct, edge_strength(img, sigma, rho), den)
 
 
 def compute_features(img: np.ndarray, bg: BackgroundModel | None, edge_mask_dilate: int = 7, sigma: float = 1.0,
@@ -903,6 +980,8 @@ def compute_features(img: np.ndarray, bg: BackgroundModel | None, edge_mask_dila
     if sil is None:
         if cues is None:
             cues = image_cues(img, bg, prior=prior is not None, person_prob=person_prob, sigma=sigma)
+        if cues.image is not None:            # a noisy camera: the denoised image throughout
+            img = cues.image
         prob = cues.prob
         if person_prob is not None and not plate:
             if prior is not None:

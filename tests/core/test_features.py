@@ -39,8 +39,10 @@ def make_scene(H=240, W=320, seed=0, n_plates=5, noise=3.0):
 
 @pytest.fixture(scope="module")
 def scene():
+    """The shadow model alone (no denoising: it would spread the actor a pixel into his
+    shadow, 1.0% of the shadow's pixels here; test_denoising_follows_the_plate_noise)."""
     plates, img, ell, shadow = make_scene()
-    bg = F.BackgroundModel().fit(plates)
+    bg = F.BackgroundModel(denoise=0).fit(plates)
     return plates, img, ell, shadow, bg
 
 
@@ -586,3 +588,37 @@ def test_timings_800x600(capsys):
               f"(IoU {iou(sil, ell):.3f}), edges {t_e:.1f} ms, chamfer {t_c:.1f} ms, "
               f"compute_features {t_f:.1f} ms")
     assert iou(sil, ell) > 0.95
+
+
+def test_denoising_follows_the_plate_noise():
+    """``denoise="auto"``: the Gaussian follows the plate's measured temporal noise (none for
+    still plates: the same model, bit for bit, as ``denoise=0``); on a camera with 12 grey
+    levels of noise per channel, it makes the silhouette much closer to the actor."""
+    assert F.denoise_sigma(0.0) == 0.0 and F.denoise_sigma(1.0) == 0.0          # under half a pixel
+    assert F.denoise_sigma(3.5) == pytest.approx(3.5 / (2 * np.sqrt(np.pi)))
+    assert F.denoise_sigma(100.0) == F.DENOISE_MAX_SIGMA
+    with pytest.raises(MocapInputError, match="denoise"):
+        F.BackgroundModel(denoise=-1)
+    plates, img, ell, _ = make_scene(noise=0.0, seed=3)
+    auto, off = F.BackgroundModel().fit(plates), F.BackgroundModel(denoise=0).fit(plates)
+    assert auto.plate_noise == 0.0 and auto.denoise_sigma == 0.0
+    assert np.array_equal(auto.foreground_probability(img), off.foreground_probability(img))
+    plates, img, ell, shadow = make_scene(noise=12.0, n_plates=20, seed=3)
+    auto, off = F.BackgroundModel().fit(plates), F.BackgroundModel(denoise=0).fit(plates)
+    # grey = 0.114 B + 0.587 G + 0.299 R of independent channels: 12 * 0.668 = 8.0 grey levels
+    assert auto.plate_noise == pytest.approx(8.0, rel=0.1) and auto.denoise_sigma == F.DENOISE_MAX_SIGMA
+    assert off.denoise_sigma == 0.0 and auto.grey_noise < 0.5 * auto.plate_noise
+    # pixels on the wrong side of P = 0.5 (grabCut cleans most of them up: both silhouettes
+    # are good on this bright actor; a dark actor on a grey floor has no such margin)
+    p_auto, p_off = auto.foreground_probability(img), off.foreground_probability(img)
+    wrong = [int((p > 0.5)[~ell].sum() + (p <= 0.5)[ell].sum()) for p in (p_auto, p_off)]
+    assert wrong[0] < 0.5 * wrong[1], wrong
+    assert np.mean(p_auto[shadow] > 0.5) < np.mean(p_off[shadow] > 0.5)            # no actor spread into his shadow
+    assert iou(F.silhouette(img, auto), ell) > 0.99
+    # the cues, the silhouette and the edges all see the denoised image
+    cues = F.image_cues(img, auto, prior=False)
+    assert np.array_equal(cues.image, auto.denoised(img)) and F.image_cues(img, off, prior=False).image is None
+    a, b = F.compute_features(img, auto, cues=cues), F.compute_features(img, auto)
+    assert np.array_equal(a.silhouette, b.silhouette) and np.array_equal(a.edges, b.edges)
+    noisy_edges = F.compute_features(img, off).edges.sum()
+    assert a.edges.sum() < 0.5 * noisy_edges, (a.edges.sum(), noisy_edges)          # the noise's own edges gone
