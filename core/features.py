@@ -123,10 +123,13 @@ def _as_bgr(img, what="image"):
 # --------------------------------------------------------------------------- background
 def _temporal_noise(frames):
     """Grey-level temporal noise of still frames: the median over pixels of their standard
-    deviation over the frames (0 for a single frame)."""
+    deviation over the frames (0 for a single frame), each frame first scaled to the
+    frames' mean brightness, so a light's flicker or an exposure change is not counted."""
     if len(frames) < 2:
         return 0.0
     G = np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]).astype(np.float32)
+    means = G.mean(axis=(1, 2))
+    G *= (means.mean() / np.maximum(means, 1e-3))[:, None, None]
     return float(np.median(G.std(axis=0, ddof=1)))
 
 

@@ -602,6 +602,8 @@ def test_denoising_follows_the_plate_noise():
     plates, img, ell, _ = make_scene(noise=0.0, seed=3)
     auto, off = F.BackgroundModel().fit(plates), F.BackgroundModel(denoise=0).fit(plates)
     assert auto.plate_noise == 0.0 and auto.denoise_sigma == 0.0
+    flicker = [np.clip(plates[0] * g, 0, 255).astype(np.uint8) for g in (1.0, 1.02, 0.98, 1.01)]
+    assert F.BackgroundModel().fit(flicker).plate_noise < 0.6        # a light's flicker is not noise
     assert np.array_equal(auto.foreground_probability(img), off.foreground_probability(img))
     plates, img, ell, shadow = make_scene(noise=12.0, n_plates=20, seed=3)
     auto, off = F.BackgroundModel().fit(plates), F.BackgroundModel(denoise=0).fit(plates)
