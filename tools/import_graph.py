@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """The add-on's module import graph, from every import statement (top-level and inside
-functions), read with ``ast`` without importing anything.
+functions; not those under ``if TYPE_CHECKING:``, which only name types for annotations
+and never run), read with ``ast`` without importing anything.
 
     python tools/import_graph.py            # the cycles (strongly connected components)
     python tools/import_graph.py --edges    # and every edge, with the line of its import
@@ -51,6 +52,15 @@ def _join(base, name):
     return ".".join(p for p in (base, name) if p)
 
 
+def _type_checking_only(node):
+    """``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``) without an else branch."""
+    if not isinstance(node, ast.If) or node.orelse:
+        return False
+    t = node.test
+    return (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
+        isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING")
+
+
 def imports(module, path, known):
     """``[(target, lineno, inside_function)]`` of the imports in ``path`` (module
     ``module``): targets of the package as module names of ``known``, others as
@@ -61,6 +71,8 @@ def imports(module, path, known):
 
     def visit(node, in_function):
         for child in ast.iter_child_nodes(node):
+            if _type_checking_only(child):
+                continue                  # annotations' names: never imported at run time
             inside = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef,
                                                        ast.Lambda))
             if isinstance(child, ast.Import):

@@ -107,13 +107,14 @@ def test_import_graph_has_no_cycle(tool, graph):
 
 def test_graph_sees_imports_inside_functions(tool, tmp_path):
     """The graph's reading of imports: relative levels, ``from . import module`` and an
-    import inside a function, which closes a cycle as much as a top-level one."""
+    import inside a function, which closes a cycle as much as a top-level one; not an
+    import under ``if TYPE_CHECKING:``, which never runs."""
     core = tmp_path / "core"
     core.mkdir()
     (core / "__init__.py").write_text("")
     (core / "a.py").write_text("from . import b\nfrom .c import thing\n")
     (core / "b.py").write_text("import numpy\n\ndef f():\n    from .a import g\n    return g\n")
-    (core / "c.py").write_text("thing = 1\n")
+    (core / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .a import T\nthing = 1\n")
     blender = tmp_path / "blender"
     blender.mkdir()
     (blender / "x.py").write_text("import bpy\nfrom ..core import c\nfrom ..core.a import g\n")
@@ -123,6 +124,7 @@ def test_graph_sees_imports_inside_functions(tool, tmp_path):
     assert set(edges["blender.x"]) == {"core.c", "core.a"}
     assert set(external["blender.x"]) == {"bpy"} and set(external["core.b"]) == {"numpy"}
     assert tool.cycles(edges) == [["core.a", "core.b"]]
+    assert edges["core.c"] == {}                       # a type-checking import never runs
 
 
 # ------------------------------------------------------------------ the layer rule
