@@ -1,6 +1,7 @@
 """The shipped arms take through a noisy camera (studio.film: 6 grey levels at mid-grey, drawn
 afresh for every frame of the take and of its 30-frame plates, lossless), tracked from the
-command line with and without the model prior (core.features.prior_silhouette)."""
+command line with and without the model prior (core.features.prior_silhouette), the
+plate's noise measured and the images denoised in both."""
 import json
 import os
 import subprocess
@@ -43,13 +44,14 @@ def _track(take, out, *extra):
 
 @pytest.mark.slow
 def test_a_noisy_camera_is_tracked_with_the_model_prior(noisy, tmp_path):
-    """With the prior (the default) the noisy take tracks within 20 mm, no frame lost; the
-    plate alone loses the dark trousers (taken for the floor's shadow under the noise) and
-    does worse."""
+    """With the prior (the default) the noisy take tracks within 20 mm, no frame lost.  The
+    plate alone used to lose the dark trousers (taken for the floor's shadow under the
+    noise); with the plate's noise measured and the images denoised (core.features,
+    ``denoise``) it holds too (6.2 mm with the prior, 7.4 without, 2026-12-20)."""
     rep, on = _track(noisy, tmp_path / "on")
     assert rep["model_prior"] is True and rep["lost"] == [] and rep["frames"] == FRAMES
     assert on < 20.0
     rep_off, off = _track(noisy, tmp_path / "off", "--model-prior", "off")
     assert rep_off["model_prior"] is False
     print(f"noisy take: {on:.1f} mm with the prior, {off:.1f} mm without")
-    assert off > on + 5.0
+    assert off < 20.0 and rep_off["lost"] == []
