@@ -270,7 +270,8 @@ def triangulate_detections(cameras: Sequence[Camera], keypoints: Sequence[ArrayL
     arms and the legs are each taken as detected or swapped, whichever set of choices
     triangulates best (:data:`SWAP_GROUPS`; the choice and its mirror image triangulate
     alike: the one the feet confirm is kept, heel to toe being forward, else the one that
-    swaps fewer cameras).  Each joint is then triangulated from the cameras that see it (at
+    swaps fewer cameras; the arms then take the side the hips give, the trunk not turning
+    half a turn between them).  Each joint is then triangulated from the cameras that see it (at
     least two), leaving out, one at a time, the camera that disagrees most while the
     reprojection RMS exceeds ``max_rms_px`` (default 2% of the mean image height) and
     three or more remain.  ``sacroiliac`` is lifted ``sacroiliac_lift_m`` above the hips'
@@ -313,6 +314,19 @@ def triangulate_detections(cameras: Sequence[Camera], keypoints: Sequence[ArrayL
             continue
         joints[n] = np.asarray(X, float)
         info[n] = {"cameras": [views[i][0].name for i in kept], "rms_px": float(rms)}
+    # each group's choice and its mirror triangulate alike (with half the cameras swapped,
+    # even the number of swaps ties), and the feet say only the legs' side: the trunk does
+    # not turn half a turn between the hips and the shoulders, so the arms take the side
+    # the hips give
+    if all(n in joints for n in ("l_hip", "r_hip", "l_shoulder", "r_shoulder")):
+        hips = (joints["l_hip"] - joints["r_hip"])[:2]
+        shoulders = (joints["l_shoulder"] - joints["r_shoulder"])[:2]
+        if float(hips @ shoulders) < 0:
+            swapped["arms"] = [i for i in seen if i not in swapped["arms"]]
+            for a, b in SWAP_GROUPS["arms"]:
+                if a in joints and b in joints:
+                    joints[a], joints[b] = joints[b], joints[a]
+                    info[a], info[b] = info[b], info[a]
     # the choice and its mirror triangulate alike: the feet say which is the actor's left
     if _facing_sign(cameras, keypoints, joints, min_visibility) < 0:
         for group in SWAP_GROUPS:

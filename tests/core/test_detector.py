@@ -80,6 +80,25 @@ def test_left_and_right_swapped_in_some_cameras_or_in_all_are_undone():
     assert len(info["swapped"]["arms"]) == len(cams)
 
 
+def test_arms_swapped_in_half_the_cameras_follow_the_hips():
+    """Two of four cameras swap the arms only (the actor's back taken for his front above
+    the waist): swapping those two and swapping the other two triangulate alike, with as
+    many swaps; the arms are put on the side the hips give (the studio's arms take of
+    another actor started 418 mm off, its arms crossed, before)."""
+    cams, J = _truth()
+    rng = np.random.default_rng(2)
+    kps = [_landmarks(c, J, rng) for c in cams]
+    for i in (0, 1):
+        for a, b in ((11, 12), (13, 14), (15, 16)):
+            kps[i][[a, b]] = kps[i][[b, a]]
+    for order in (kps, kps[2:] + kps[:2]):          # whichever half the search meets first
+        cam_order = cams if order is kps else cams[2:] + cams[:2]
+        joints, info = detector.triangulate_detections(cam_order, order)
+        for n in detector.DIRECT:                      # (the other side is 0.3-1.1 m away)
+            assert np.linalg.norm(joints[n] - J[n]) < 0.02, n
+        assert sorted(info["swapped"]["arms"]) == sorted(c.name for c in cams[:2])
+
+
 def test_a_person_probability_is_the_silhouette_where_no_plate_was_given():
     img = np.full((120, 160, 3), 100, np.uint8)
     prob = np.zeros((120, 160), np.float32)
