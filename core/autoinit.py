@@ -377,7 +377,7 @@ def describe_start(rep: Mapping[str, Any]) -> tuple[str, bool]:
         text = ("started from the person detector's joints (the silhouettes gave no start: "
                 f"{rep['silhouette_start_refused']}); " + "; ".join(describe_detector(rep["detector"]))
                 + "; segment lengths from its joints (not measured: give a body model); check the first pose")
-        return text, False
+        return text, bool(rep["confident"])
     text = (f"{rep['hull_height_m']:.2f} m tall, facing {rep['yaw_deg']:.0f} deg, "
             f"{100 * rep['coverage']:.0f}% of the outline explained, residual {rep['residual_px']:.1f} px")
     fc = rep.get("facing_check")
@@ -420,6 +420,54 @@ def refine_model(tracker: Tracker, obs_frames: Sequence[Sequence[CameraObs]], po
     return poses
 
 
+def _facing_check(skel, body, pose0, rep, cfg, frames, obs, images, load, K, keep_frames, refine, lengths,
+                  length_prior):
+    """The front / back check of :func:`auto_track_frames`: the first ``K`` frames tracked in
+    lockstep from the start ``pose0`` and from its alternative facing (``rep["alternative"]``,
+    popped), the better kept (``rep["facing_check"]``), its cones refined over
+    ``keep_frames`` of them when ``refine`` (:func:`refine_model`).  ``obs``, ``images``:
+    the first frame's; ``load(frame) -> (images, obs)``.  Returns (skel, body, pose0)."""
+    alt = rep.pop("alternative", None)
+    starts = [pose0] + ([alt] if (alt is not None and K >= 3) else [])
+    trackers = []
+    for p in starts:
+        t = Tracker(skel, body.copy(), cfg)
+        t.history = [p]
+        trackers.append(t)
+    if K < 3:
+        return trackers[0].skel, trackers[0].body, pose0
+    # track the first K frames from each facing hypothesis in lockstep: a flipped model
+    # must bend joints backwards to follow asymmetric motion and falls behind
+    sel = sorted(set(np.linspace(0, K - 1, min(keep_frames, K)).round().astype(int).tolist()))
+    kept_obs, kept_img = [obs], [images]
+    kept_pose = [[p] for p in starts]
+    scores = [[score_fit(t, obs, p)[0]] for t, p in zip(trackers, starts)]
+    for n in range(1, K):
+        ims, ob = load(frames[n])
+        for h, t in enumerate(trackers):
+            res = t.track(ob, ims)
+            # a model facing the wrong way follows the silhouettes only by bending
+            # joints past their limits: that costs it (radians beyond the soft bounds)
+            scores[h].append(res.coverage + res.near_fraction - joint_limit_excess(res.pose))
+            if n in sel:
+                kept_pose[h].append(res.pose)
+        if n in sel:
+            kept_obs.append(ob)
+            kept_img.append(ims)
+    means = [float(np.mean(sc)) for sc in scores]
+    h = int(np.argmax(means))
+    rep["facing_check"] = {"mean_scores": means, "chosen": "best" if h == 0 else "alternative", "frames": K}
+    if h == 1:
+        rep["yaw_deg"] = float(np.degrees(heading(alt)))
+    tracker = trackers[h]
+    if refine:
+        pose0 = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=lengths, prior=length_prior)[0]
+        rep["refined_over_frames"] = [int(frames[i]) for i in sel]
+    else:
+        pose0 = kept_pose[h][0]
+    return tracker.skel, tracker.body, pose0
+
+
 def _detector_start(cameras, images, frame, refused):
     """The start of :func:`auto_track_frames` when the silhouettes gave none (``refused``:
     why): the detector's joints on ``frame``'s ``images`` -> (joints, report); raises
@@ -433,7 +481,7 @@ def _detector_start(cameras, images, frame, refused):
     except MocapInputError as e:
         raise MocapInputError(f"{refused}; the person detector gave no start either: {e}") from e
     return joints, {"start": "detector", "silhouette_start_refused": refused, "detector": det,
-                    "confident": None}
+                    "confident": False}
 
 
 def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], frames: Iterable[int],
@@ -491,7 +539,8 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
 
         t0 = time.perf_counter()
         images, obs = load(frames[0])
-        start_joints = None
+        start_joints = pose0 = None
+        skel, body = actor_model if actor_model is not None else (None, None)
         try:
             skel, body, pose0, rep = auto_initialise(cameras, obs, model=model, images=images, config=cfg,
                                                      actor_model=actor_model)
@@ -501,72 +550,23 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
             if not detector_start:
                 raise MocapInputError(refused) from e
             start_joints, rep = _detector_start(cameras, images, frames[0], refused)
-            if report is not None:
-                report["auto_init"] = rep
-            rep["seconds_with_refinement"] = time.perf_counter() - t0
         if start_joints is None:
-            alt = rep.pop("alternative", None)
-            K = min(refine_frames, len(frames))
-            starts = [pose0] + ([alt] if (alt is not None and K >= 3) else [])
-            trackers = []
-            for p in starts:
-                t = Tracker(skel, body.copy(), cfg)
-                t.history = [p]
-                trackers.append(t)
-            if K >= 3:
-                # track the first K frames from each facing hypothesis in lockstep: a flipped model
-                # must bend joints backwards to follow asymmetric motion and falls behind
-                sel = sorted(set(np.linspace(0, K - 1, min(keep_frames, K)).round().astype(int).tolist()))
-                kept_obs, kept_img = [obs], [images]
-                kept_pose = [[p] for p in starts]
-                scores = [[score_fit(t, obs, p)[0]] for t, p in zip(trackers, starts)]
-                for n in range(1, K):
-                    ims, ob = load(frames[n])
-                    for h, t in enumerate(trackers):
-                        res = t.track(ob, ims)
-                        # a model facing the wrong way follows the silhouettes only by bending
-                        # joints past their limits: that costs it (radians beyond the soft bounds)
-                        scores[h].append(res.coverage + res.near_fraction - joint_limit_excess(res.pose))
-                        if n in sel:
-                            kept_pose[h].append(res.pose)
-                    if n in sel:
-                        kept_obs.append(ob)
-                        kept_img.append(ims)
-                means = [float(np.mean(sc)) for sc in scores]
-                h = int(np.argmax(means))
-                rep["facing_check"] = {"mean_scores": means, "chosen": "best" if h == 0 else "alternative",
-                                       "frames": K}
-                if h == 1:
-                    rep["yaw_deg"] = float(np.degrees(heading(alt)))
-                tracker = trackers[h]
-                if actor_model is None:
-                    poses = refine_model(tracker, kept_obs, kept_pose[h], kept_img, lengths=refine_lengths,
-                                         prior=length_prior)
-                    pose0 = poses[0]
-                    rep["refined_over_frames"] = [int(frames[i]) for i in sel]
-                else:
-                    pose0 = kept_pose[h][0]
-                del kept_obs, kept_img
-            else:
-                tracker = trackers[0]
-            skel, body = tracker.skel, tracker.body
-            if report is not None:
-                report["auto_init"] = rep
-            rep["seconds_with_refinement"] = time.perf_counter() - t0
-    # track the take from its first frame with the refined, frozen model (the first frame
-    # is re-fitted hierarchically from the auto-initialised pose); cameras, footage and
-    # backgrounds are already at the working resolution: scaling them again would round
-    # a camera's size by a pixel away from its background model
+            skel, body, pose0 = _facing_check(skel, body, pose0, rep, cfg, frames, obs, images, load,
+                                              min(refine_frames, len(frames)), keep_frames,
+                                              refine=actor_model is None, lengths=refine_lengths,
+                                              length_prior=length_prior)
+        if report is not None:
+            report["auto_init"] = rep
+        rep["seconds_with_refinement"] = time.perf_counter() - t0
+    # track the take from its first frame: from the start's pose with the refined, frozen
+    # model (the first frame is re-fitted hierarchically from it), or from the detector's
+    # joints (fitted to them, sized from them); cameras, footage and backgrounds are already
+    # at the working resolution: scaling them again would round a camera's size by a pixel
+    # away from its background model
     init_seconds = rep["seconds_with_refinement"]
-    if start_joints is not None:      # the detector's start: fitted to its joints, sized from them
-        skel, body = actor_model if actor_model is not None else (None, None)
-        tracked = track_frames(cameras, sources, frames, start_joints, plates=plates, model=model, config=cfg,
-                               skel=skel, body=body, bgs=bgs, work_actor_px=0, model_prior=model_prior,
-                               segmenter=segmenter, refine_rig=refine_rig)
-    else:
-        tracked = track_frames(cameras, sources, frames, plates=plates, model=model, config=cfg, skel=skel,
-                               body=body, pose0=pose0, bgs=bgs, work_actor_px=0, model_prior=model_prior,
-                               segmenter=segmenter, refine_rig=refine_rig)
+    tracked = track_frames(cameras, sources, frames, start_joints, plates=plates, model=model, config=cfg,
+                           skel=skel, body=body, pose0=pose0, bgs=bgs, work_actor_px=0, model_prior=model_prior,
+                           segmenter=segmenter, refine_rig=refine_rig)
     for n, (state, fi, res, J) in enumerate(tracked):
         if n == 0:      # the first frame carries the initialisation's cost
             res.seconds += init_seconds
