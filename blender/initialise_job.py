@@ -43,6 +43,7 @@ from ..core.tracker import fit_pose_to_joints
 from . import body_io
 from . import joint_markers
 from .jobs import Job, JobOperator, job_scene, poll_job_free
+from .op_helpers import ensure_object_mode
 from .rig_io import rig_objects
 from .take_inputs import TakeInputs, fit_frame, full_resolution_images, read_inputs, track_ready
 
@@ -187,8 +188,7 @@ class InitialiseOperator(JobOperator):
         scene = context.scene
 
         def make():
-            if context.mode not in ('OBJECT', 'POSE'):
-                bpy.ops.object.mode_set(mode='OBJECT')
+            ensure_object_mode(context, ('OBJECT', 'POSE'))
             return initialise_job(scene, scene.mocap.body_object, label=self.bl_label, **self.job_arguments())
         return self.start_job(context, make)
 
@@ -211,8 +211,7 @@ def apply_initialise_job(context, job, what):
     MocapInputError when the scene or the body was deleted meanwhile."""
     scene = job_scene(job, context)
     pose, info = job.result
-    if context.mode not in ('OBJECT', 'POSE'):         # the artist may have left it meanwhile
-        bpy.ops.object.mode_set(mode='OBJECT')
+    ensure_object_mode(context, ('OBJECT', 'POSE'))    # the artist may have left it meanwhile
     if scene is None:
         raise MocapInputError(f"{what.lower()}: scene {job.scene_name!r} was deleted")
     return scene, apply_initialise(scene, job.inputs, pose, info), info
