@@ -182,7 +182,8 @@ def main(argv=None):
     ap.add_argument("--conditions", action="store_true",
                     help="the conditions table: an actor and a room the tracker was not tuned on, 4 cameras, "
                          "each camera and scene condition alone and all together, from the frame-0 joints and "
-                         "with --init auto (renders 3 takes per motion and scene condition, about 12 min each)")
+                         "with --init auto (renders one take per motion and scene condition, 7 per motion, "
+                         "several minutes each, cached)")
     ap.add_argument("--condition-list", default=None, metavar="LIST",
                     help="with --conditions: the rows, ','-separated names of CONDITION_ROWS "
                          "(default all of them)")
@@ -457,7 +458,8 @@ def run_auto(take, frames=None, detector_start=True):
     t0 = time.perf_counter()
     state = None
     try:
-        for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep, detector_start=detector_start):
+        for state, *_ in auto_track_frames(cams, src, rng, plates=plates, report=rep,
+                                           detector_start=detector_start):
             pass
     except MocapInputError as e:
         return {"refused": str(e)}
@@ -466,8 +468,9 @@ def run_auto(take, frames=None, detector_start=True):
             x.close()
     wall = time.perf_counter() - t0
     s = evaluate.summary(np.array(state.joints), gt[list(rng)], state.lost)
+    start = rep.get("auto_init", {})
     s.update(seconds_per_frame=float(np.median(state.seconds)), wall_seconds=wall, lost=state.lost,
-             confident=rep.get("auto_init", {}).get("confident"), start=rep.get("auto_init", {}).get("start", "silhouettes"))
+             confident=start.get("confident"), start=start.get("start", "silhouettes"))
     return s
 
 

@@ -51,13 +51,16 @@ against a grey floor is background here, foreground there.  With ``denoise="auto
 default) the model measures the plate's grey-level temporal noise when it is fitted
 (``plate_noise``: the median over pixels of the standard deviation over the plate frames;
 0 for the studio's still renders, 3.5 for a noisy camera after H.264, 9 without
-compression) and smooths with a spatial sigma of ``noise / (2 sqrt(pi))`` px (:func:`denoise_sigma`: what takes white
-noise down to about one grey level; none below half a pixel, at most 2 px), edge-preserving:
-a bilateral filter whose colour sigma is ``DENOISE_COLOUR`` (5) times the noise, so an
-outline a few times the noise is kept sharp where a Gaussian would spread the actor into
-his shadow.  It is applied to the plate frames and every image the model is asked about,
-before the mixture, the probabilities and the texture test; the edges and grabCut see the
-image as it is.  A number instead of "auto" is that spatial sigma; 0 turns it off.
+compression) and smooths with a spatial sigma of ``noise / (2 sqrt(pi))`` px
+(:func:`denoise_sigma`: what takes white noise down to about one grey level; none below
+half a pixel, at most 2 px), edge-preserving: a bilateral filter whose colour sigma is
+``DENOISE_COLOUR`` (5) times the noise, so an outline a few times the noise is kept sharp
+where a Gaussian would spread the actor into his shadow.  It is applied to the plate
+frames and every image the model is asked about, before the mixture, the probabilities
+and the texture test; :func:`image_cues` (so :func:`compute_features`) also gives the
+edges and grabCut the denoised image (``BackgroundModel.denoised``), :func:`silhouette`
+called on its own does not.  A number instead of "auto" is that spatial sigma; 0 turns
+it off.
 
 Silhouette (``silhouette``)
 ---------------------------
@@ -161,7 +164,8 @@ class BackgroundModel:
     take itself, is not background.  shadow_texture, texture_radius (px),
     texture_min_std (grey levels), ncc_range, texture_noise_factor: the texture test that keeps a dark
     actor of the background's chroma from passing for shadow; denoise: "auto", or the
-    Gaussian's sigma (px) that smooths plates and images first, 0: none (module docstring).
+    spatial sigma (px) of the bilateral filter that smooths plates and images first, 0:
+    none (module docstring).
     After ``fit``: ``means`` (K, H, W, 3) float32, ``sigmas`` (K, H, W) float32,
     ``weights`` (K, H, W) float32.
     """
@@ -186,7 +190,7 @@ class BackgroundModel:
         if not (denoise == "auto" or float(denoise) >= 0):
             raise MocapInputError(f"background model: denoise {denoise!r}: give 'auto' or a sigma >= 0 (px)")
         self.denoise = denoise
-        self.denoise_sigma = 0.0        #: px, the Gaussian applied to plates and images (set by fit)
+        self.denoise_sigma = 0.0        #: px, the denoising's spatial sigma (set by fit; 0: none)
         self.plate_noise = 0.0          #: the plate's grey-level noise as filmed (before the denoising)
         self.grey_noise = 0.0
         self.learnt_from_take = False   #: set by core.pipeline.background_models: may hold the actor

@@ -70,9 +70,9 @@ def add_arguments(p):
     g.add_argument("--init", choices=("auto", "detect"),
                    help="auto: automatic initialisation from the silhouettes (an A-pose or any standing "
                         "pose the visual hull shows), else (when the silhouettes give no start and the "
-                        "detector can run) from the detector's joints as detect does; detect: the first frame's joints from the learned "
-                        "person detector in every camera, triangulated (any pose; needs the mediapipe "
-                        "package), written to start_joints.json")
+                        "detector can run) from the detector's joints as detect does; detect: the first "
+                        "frame's joints from the learned person detector in every camera, triangulated "
+                        "(any pose; needs the mediapipe package), written to start_joints.json")
     p.add_argument("--model", type=int, choices=(17, 24), default=17, help="body model (primitives)")
     p.add_argument("--body-model", metavar="FILE", default=None,
                    help="this actor's sized model (body_model.json of an earlier take): its segment "
