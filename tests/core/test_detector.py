@@ -41,9 +41,14 @@ def _landmarks(cam, J, rng, noise=1.0):
     return kp
 
 
-def _swap(kp):
+#: MediaPipe landmark pairs (left, right) of the arms, then of the legs and feet
+ARM_PAIRS = ((11, 12), (13, 14), (15, 16))
+LEG_PAIRS = ((23, 24), (25, 26), (27, 28), (29, 30), (31, 32))
+
+
+def _swap(kp, pairs=ARM_PAIRS + LEG_PAIRS):
     out = kp.copy()
-    for a, b in ((11, 12), (13, 14), (15, 16), (23, 24), (25, 26), (27, 28), (29, 30), (31, 32)):
+    for a, b in pairs:
         out[[a, b]] = kp[[b, a]]
     return out
 
@@ -88,12 +93,9 @@ def test_arms_swapped_in_half_the_cameras_follow_the_hips():
     cams, J = _truth()
     rng = np.random.default_rng(2)
     kps = [_landmarks(c, J, rng) for c in cams]
-    for i in (0, 1):
-        for a, b in ((11, 12), (13, 14), (15, 16)):
-            kps[i][[a, b]] = kps[i][[b, a]]
-    for order in (kps, kps[2:] + kps[:2]):          # whichever half the search meets first
-        cam_order = cams if order is kps else cams[2:] + cams[:2]
-        joints, info = detector.triangulate_detections(cam_order, order)
+    kps[:2] = [_swap(k, ARM_PAIRS) for k in kps[:2]]
+    for r in (0, 2):                                 # whichever half the search meets first
+        joints, info = detector.triangulate_detections(cams[r:] + cams[:r], kps[r:] + kps[:r])
         for n in detector.DIRECT:                      # (the other side is 0.3-1.1 m away)
             assert np.linalg.norm(joints[n] - J[n]) < 0.02, n
         assert sorted(info["swapped"]["arms"]) == sorted(c.name for c in cams[:2])
