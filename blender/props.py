@@ -203,6 +203,13 @@ class MocapSceneSettings(bpy.types.PropertyGroup):
                     "noisy cameras, dark clothes and shadows; off: the background model alone",
         default=True,
     )
+    use_floor_test: BoolProperty(
+        name="Floor Test",
+        description="Where a plate explains a pixel only as a shadow, ask the other cameras whether "
+                    "its floor point is lit (a dark actor in shade: kept) or in the same shadow (a cast "
+                    "shadow: dropped). Needs plates and the rig's floor at z = 0, Z up",
+        default=True,
+    )
     segmenter: EnumProperty(
         name="Person Segmenter",
         description="A learned person segmenter's mask as the silhouettes' foreground probability "

@@ -193,7 +193,7 @@ def fit_frame(inputs, scene_frame, skel, body, pose0, config=None, progress=None
 
 
 def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None, model_prior=True,
-               segmenter="auto", init_joints=None, refine_rig="off", check_lengths=False):
+               segmenter="auto", init_joints=None, refine_rig="off", check_lengths=False, floor_shadows=True):
     """Generator over ``scene_frames``: yields ``(state, scene_frame, FrameResult, joints
     (15, 3))`` like ``core.pipeline.track_frames``, through the same code
     (``core.pipeline.take_start``, ``prepare_take``, ``track_loop``); ``state`` is the same
@@ -205,7 +205,7 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
     frame's fit, as on the command line; ``check_lengths``: refuse a skeleton whose lengths
     are not the joints' (a loaded body model: the command line's ``--body-model``).
     ``refine_rig``: ``core.pipeline.check_rig``'s mode.  ``cancel`` (a ``threading.Event``)
-    is checked before each frame; ``model_prior``, ``segmenter`` as
+    is checked before each frame; ``model_prior``, ``segmenter``, ``floor_shadows`` as
     ``core.pipeline.track_loop``'s.  No bpy."""
     sources, plates = inputs.open()
     try:
@@ -220,7 +220,7 @@ def track_take(inputs, scene_frames, skel, body, pose0, config=None, cancel=None
         state = TakeResult(skel=skel, body=body, init_rms_m=rms, config=start.config, rig=start.rig)
         yield from track_loop(Tracker(skel, body, start.config), state, scene_frames, read, start.cameras,
                               start.bgs, pose0, plates=plates, init_joints=init_joints, cancel=cancel,
-                              model_prior=model_prior, segmenter=segmenter)
+                              model_prior=model_prior, segmenter=segmenter, floor_shadows=floor_shadows)
     finally:
         for s in sources + [p for p in plates if p is not None]:
             s.close()

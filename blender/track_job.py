@@ -70,6 +70,7 @@ class TrackJob(Job):
     config: object = None
     model_prior: bool = True       #: core.pipeline.track_loop's switch
     segmenter: str = "auto"        #: core.pipeline.track_loop's switch (auto: without plates, when it can run)
+    floor_shadows: bool = True     #: core.pipeline.track_loop's switch (the floor test on cast shadows)
     init_joints: dict = None       #: the joints the first pose is fitted to (and kept in its fit), or None
     refine_rig: str = "auto"       #: core.pipeline.check_rig's mode (the Track panel's Refine Rig)
     check_lengths: bool = False    #: refuse a body whose lengths are not the init joints' (a loaded model)
@@ -102,7 +103,8 @@ class TrackJob(Job):
         for state, f, res, _ in track_take(self.inputs, self.scene_frames, self.skel, self.body,
                                            self.pose0, self.config, self.cancel_event,
                                            self.model_prior, self.segmenter, init_joints=self.init_joints,
-                                           refine_rig=self.refine_rig, check_lengths=self.check_lengths):
+                                           refine_rig=self.refine_rig, check_lengths=self.check_lengths,
+                                           floor_shadows=self.floor_shadows):
             if len(state.frames) == 1 and state.rig is not None:
                 self.post(("rig", state.rig))
             if len(state.frames) == 1 and state.body is not self.body:
@@ -189,7 +191,7 @@ def make_job(scene, frame_start=None, frame_end=None, config=None):
     return TrackJob(inputs, frames, skel, body, pose0, object_name=obj.name, config=config,
                     init_joints=joints, refine_rig=str(scene.mocap.refine_rig), check_lengths=keep,
                     model_prior=bool(scene.mocap.use_model_prior), segmenter=str(scene.mocap.segmenter),
-                    scene_name=scene.name, scene_uid=scene_key(scene)[1])
+                    floor_shadows=bool(scene.mocap.use_floor_test), scene_name=scene.name, scene_uid=scene_key(scene)[1])
 
 
 def finish_job(scene, job):

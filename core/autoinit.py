@@ -44,8 +44,8 @@ from .errors import MocapInputError
 from .hierarchy import ALL, HIERARCHY
 from .lm import least_squares_lm
 from .orientation import _hier_fit, heading, orientation_search, score_fit
-from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, _closing, background_models, learnt_from_take, observe,
-                       segmenter_on, track_frames, with_pixel_scale, working_rig)
+from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, _closing, background_models, frame_cues, learnt_from_take,
+                       observe, segmenter_on, shadow_floor, track_frames, with_pixel_scale, working_rig)
 from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, size_body
 from .tracker import Tracker, TrackerConfig
 from .visual_hull import visual_hull
@@ -491,7 +491,7 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
                       length_prior: float = 0.3, work_actor_px: float | None = None,
                       actor_model: tuple[sk.Skeleton, bd.Body] | None = None, model_prior: bool = True,
                       segmenter: str | bool | None = "auto", refine_rig: str = "off",
-                      detector_start: bool = True,
+                      detector_start: bool = True, floor_shadows: bool = True,
                       ) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
     """:func:`core.pipeline.track_frames` with :func:`auto_initialise` on the first frame.
 
@@ -516,7 +516,10 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
     detector's joints on the first frame, triangulated (``core.detector.detect_start``, as
     ``--init detect``), the take then tracked from them; ``report["auto_init"]`` then says
     ``"start": "detector"`` and why the silhouettes' start was refused.  False (or no
-    detector): refused with the silhouettes' reason.
+    detector): refused with the silhouettes' reason.  ``floor_shadows``: as
+    ``core.pipeline.track_loop``'s, for the start's silhouettes (the floor from the cameras
+    alone: ``core.pipeline.shadow_floor``; a pixel whose floor point no other camera sees
+    is the actor's: ``core.floor_shadows``) and for the take.
     """
     work_actor_px = WORK_ACTOR_PX if work_actor_px is None else work_actor_px
     cameras, sources, plates, _ = working_rig(cameras, sources, plates, work_actor_px)
@@ -532,10 +535,13 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
         # without plates the start is found on the segmenter's masks, as the take is tracked
         from .detector import PersonDetector
         detectors = [PersonDetector(video=False) for _ in cameras]
+    floor_z = shadow_floor(cameras, None, bgs)[0] if floor_shadows else None
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool, _closing(detectors):
         def load(fi):
             images = [s.read(fi) for s in sources]
-            return images, observe(images, cameras, bgs, pool, detectors=detectors)
+            cues = frame_cues(images, bgs, prior=False, detectors=detectors, cameras=cameras, floor_z=floor_z,
+                              unseen_is_actor=True)
+            return images, observe(images, cameras, bgs, pool, detectors=detectors, cues=cues)
 
         t0 = time.perf_counter()
         images, obs = load(frames[0])
@@ -566,7 +572,7 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
     init_seconds = rep["seconds_with_refinement"]
     tracked = track_frames(cameras, sources, frames, start_joints, plates=plates, model=model, config=cfg,
                            skel=skel, body=body, pose0=pose0, bgs=bgs, work_actor_px=0, model_prior=model_prior,
-                           segmenter=segmenter, refine_rig=refine_rig)
+                           segmenter=segmenter, refine_rig=refine_rig, floor_shadows=floor_shadows)
     for n, (state, fi, res, J) in enumerate(tracked):
         if n == 0:      # the first frame carries the initialisation's cost
             res.seconds += init_seconds

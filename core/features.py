@@ -359,6 +359,15 @@ class BackgroundModel:
             return (u / pbg).astype(np.float32), (u / pdir).astype(np.float32)
         return (u / pbg).astype(np.float32)
 
+    def brightness_ratio(self, img: np.ndarray) -> np.ndarray:
+        """float32 (H, W): the grey level of ``img`` (as given: denoise it first) over the
+        plate's (its dominant component), the plate's grey level floored at 1."""
+        if self._cache is None:
+            self._prepare()
+        B = self._tex[2]
+        g = cv2.cvtColor(_as_bgr(img), cv2.COLOR_BGR2GRAY).astype(np.float32)
+        return g / np.maximum(B, 1.0)
+
     def shadow_plausibility(self, img: np.ndarray) -> np.ndarray:
         """float32 (H, W) in [0, 1]: does the background's texture survive in ``img``?
 
@@ -606,7 +615,7 @@ def silhouette(img: np.ndarray, bg: BackgroundModel | None, refine: bool = True,
 def prior_silhouette(img: np.ndarray, prior: ArrayLike, prob: ArrayLike | None = None, band: int | None = None,
                      threshold: float = 0.5, max_px: int = 60000, iterations: int = 2, min_area: int | None = None,
                      attach: int | None = None, down: ArrayLike | None = (0.0, 1.0), sure: bool = False,
-                     prob_direct: ArrayLike | None = None) -> np.ndarray:
+                     prob_direct: ArrayLike | None = None, shadow: ArrayLike | None = None) -> np.ndarray:
     """Actor silhouette from the model's expected projection, the background model and
     the image's colours: bool (H, W).
 
@@ -628,7 +637,10 @@ def prior_silhouette(img: np.ndarray, prior: ArrayLike, prob: ArrayLike | None =
     foreground_probability(direct=True)``), only where the plate explains the pixel as
     itself (P_direct < 0.05), not as its shadow; the prior then decides only where the plate
     cannot (a dark actor taken for a shadow, noise).  GrabCut runs on the band's bounding box
-    resized to at most ``max_px`` pixels.  Then the clean-up of :func:`silhouette`.
+    resized to at most ``max_px`` pixels.  ``shadow``: None, or bool (H, W), pixels the
+    cameras agree are a cast shadow on the floor (``core.floor_shadows``): sure background,
+    inside the prior too (a limb the prediction put on its own shadow).  Then the clean-up
+    of :func:`silhouette`.
     """
     img = _as_bgr(img)
     prior = np.asarray(prior, bool)
@@ -668,6 +680,8 @@ def prior_silhouette(img: np.ndarray, prior: ArrayLike, prob: ArrayLike | None =
         pb = pc if prob_direct is None else np.asarray(prob_direct, np.float32)[y0:y1, x0:x1]
         mask[near & (pb < 0.05) & ~prior[y0:y1, x0:x1]] = cv2.GC_BGD
         mask[cv2.erode((near & (pc > 0.95)).astype(np.uint8), _K3) > 0] = cv2.GC_FGD
+    if shadow is not None:
+        mask[np.asarray(shadow, bool)[y0:y1, x0:x1] & near] = cv2.GC_BGD
     crop = np.ascontiguousarray(img[y0:y1, x0:x1])
     s = min(1.0, np.sqrt(max_px / float(crop.shape[0] * crop.shape[1])))
     res = _grabcut(crop, mask, s, iterations) if (mask != cv2.GC_BGD).any() and (mask == cv2.GC_BGD).any() else None
@@ -927,6 +941,12 @@ class ImageCues:
     direct: np.ndarray | None = None
     strength: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     image: np.ndarray | None = None
+    #: bool (H, W) or None: pixels the cameras agree are a cast shadow on the floor
+    #: (``core.floor_shadows``): background, inside the model's projection too
+    shadow: np.ndarray | None = None
+    #: float32 (H, W) or None: with a plate, the image's grey level over the plate's
+    #: (``BackgroundModel.brightness_ratio``): how much a shadow darkens the floor there
+    ratio: np.ndarray | None = None
 
 
 def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, person_prob: ArrayLike | None = None,
@@ -943,7 +963,7 @@ def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, 
     den = None
     if bg is not None and bg.denoise_sigma > 0:
         img = den = bg.denoised(img)
-    prob = direct = None
+    prob = direct = ratio = None
     if person_prob is not None and not plate:
         prob = np.asarray(person_prob, np.float32)
         if prob.shape != img.shape[:2]:
@@ -952,13 +972,18 @@ def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, 
     elif prior:
         if plate:
             prob, direct = bg.foreground_probability(img, direct=True, denoised=True)
+            ratio = bg.brightness_ratio(img)
         elif bg is not None:
             prob = bg.foreground_probability(img, denoised=True)
     else:
         if bg is None:
             raise MocapInputError("compute_features: needs a background model or a silhouette")
-        prob = bg.foreground_probability(img, denoised=True)
-    return ImageCues(prob, direct, edge_strength(img, sigma, rho), den)
+        if plate:           # the direct map and the ratio for the floor test (core.floor_shadows)
+            prob, direct = bg.foreground_probability(img, direct=True, denoised=True)
+            ratio = bg.brightness_ratio(img)
+        else:
+            prob = bg.foreground_probability(img, denoised=True)
+    return ImageCues(prob, direct, edge_strength(img, sigma, rho), den, ratio=ratio)
 
 
 def compute_features(img: np.ndarray, bg: BackgroundModel | None, edge_mask_dilate: int = 7, sigma: float = 1.0,
@@ -996,7 +1021,8 @@ def compute_features(img: np.ndarray, bg: BackgroundModel | None, edge_mask_dila
             else:
                 sil = silhouette(img, None, refine=refine, prob=prob, down=down)
         elif prior is not None:
-            sil = prior_silhouette(img, prior, prob=prob, down=down, sure=plate, prob_direct=cues.direct)
+            sil = prior_silhouette(img, prior, prob=prob, down=down, sure=plate, prob_direct=cues.direct,
+                                   shadow=cues.shadow)
         else:
             sil = silhouette(img, None, refine=refine, prob=prob, down=down)
     sil = np.asarray(sil, bool)

@@ -25,6 +25,7 @@ from .confidence import CSV_FILE as CONFIDENCE_CSV, write_confidence_csv
 from .cost import CameraObs
 from .errors import MocapInputError
 from .features import BackgroundModel, compute_features, image_cues
+from .floor_shadows import floor_shadow_test
 from .threads import one_blas_thread
 from .fileio import atomic_write_text, read_json
 from .joints import REQUIRED_INIT_JOINTS, TRC_JOINTS
@@ -189,6 +190,8 @@ class TakeResult:
     init_rms_m: float | None = None
     segmenter: bool = False                            #: the learned person segmenter found the silhouettes
     rig: dict[str, Any] | None = None                  #: check_rig's report (the rig checked / refined), or None
+    #: the floor test on cast shadows (core.floor_shadows): "on", or "off: why" ("" when not asked)
+    floor_test: str = ""
 
     def record(self, frame: int, res: FrameResult, joints: np.ndarray) -> None:
         """Append one tracked frame (a tracker FrameResult and its (15, 3) joints)."""
@@ -241,6 +244,8 @@ class TakeResult:
                                  "coupled_fraction": {t: v / n for t, v in sorted(counts.items())}},
             "silhouette_sizing": {"on": on("size_from_silhouettes")},
             "person_segmenter": {"on": bool(self.segmenter)},
+            "floor_shadow_test": {"on": self.floor_test == "on",
+                                  "why_off": self.floor_test[5:] if self.floor_test.startswith("off: ") else ""},
         }
 
 
@@ -304,17 +309,57 @@ def camera_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True,
 
 
 def frame_cues(images: Iterable[np.ndarray], bgs: Iterable[BackgroundModel | None], prior: bool = True,
-               detectors: Sequence[PersonDetector] | None = None) -> list[ImageCues]:
+               detectors: Sequence[PersonDetector] | None = None, cameras: Sequence[Camera] | None = None,
+               floor_z: float | None = None, unseen_is_actor: bool = False) -> list[ImageCues]:
     """:func:`camera_cues` of every camera of a frame: what :func:`observe` needs before the
-    body model's projection is known (track_loop computes the next frame's during a fit)."""
-    return [camera_cues(img, bg, prior, None if detectors is None else detectors[ci])
+    body model's projection is known (track_loop computes the next frame's during a fit).
+    ``cameras`` and ``floor_z`` (the floor's height, None: no floor test): the pixels the
+    plates explain only as a shadow are checked against the other cameras
+    (``floor_shadows.floor_shadow_test``, with ``unseen_is_actor``)."""
+    cues = [camera_cues(img, bg, prior, None if detectors is None else detectors[ci])
             for ci, (img, bg) in enumerate(zip(images, bgs))]
+    if floor_z is not None and cameras is not None:
+        cues, _ = floor_shadow_test(cues, cameras, floor_z, unseen_is_actor=unseen_is_actor)
+    return cues
 
 
-def model_priors(skel: sk.Skeleton, body: bd.Body, pose: sk.Pose, cameras: Iterable[Camera]) -> list[np.ndarray]:
-    """The body model's projection at ``pose`` in every camera: list of bool (H, W)."""
+#: m: the floor test (:func:`shadow_floor`) assumes the calibration's floor, z = 0, when the
+#: start pose's lowest joint is within this of it
+FLOOR_TOLERANCE_M = 0.2
+
+
+def shadow_floor(cameras: Sequence[Camera], joints: np.ndarray | None, bgs: Sequence[BackgroundModel | None]
+                 ) -> tuple[float | None, str]:
+    """The floor height for the floor test on cast shadows (``floor_shadows``), or None
+    with why not: ``(floor_z, why)``.  It needs plates (the direct background
+    probability) in at least two cameras and the calibration's world Z-up with the floor at
+    z = 0: every camera above it, the point the cameras look at (:func:`rig_centre`)
+    between the floor and 2.5 m above it, and, given the start pose's ``joints`` (J, 3),
+    its lowest joint (an ankle) within :data:`FLOOR_TOLERANCE_M` of z = 0 (without them, as
+    for the automatic start's first frame, the cameras alone decide)."""
+    plates = sum(bg is not None and not bg.learnt_from_take for bg in bgs)
+    if plates < 2:
+        return None, "fewer than two cameras with an empty plate"
+    if min(float(c.center[2]) for c in cameras) <= FLOOR_TOLERANCE_M:
+        return None, "a camera is at or below z = 0: the calibration's world is not Z-up from the floor"
+    aim = float(rig_centre(cameras)[2])
+    if not 0.0 <= aim <= 2.5:
+        return None, f"the cameras look at a point at z = {aim:.2f} m: the calibration's floor is not at z = 0"
+    if joints is not None:
+        low = float(np.min(np.asarray(joints)[:, 2]))
+        if abs(low) > FLOOR_TOLERANCE_M:
+            return None, (f"the start pose's lowest joint is at z = {low:.2f} m: the calibration's floor is "
+                          f"not at z = 0")
+    return 0.0, ""
+
+
+def model_priors(skel: sk.Skeleton, body: bd.Body, pose: sk.Pose, cameras: Iterable[Camera],
+                 cones: Sequence[str] | None = None) -> list[np.ndarray]:
+    """The body model's projection at ``pose`` in every camera: list of bool (H, W);
+    ``cones``: only these cones (by name; None: all)."""
     R, o = body.world_frames(sk.forward_kinematics(skel, pose))
-    return [body_mask(c, R, o, body.a, body.b, body.k, body.h) for c in cameras]
+    i = slice(None) if cones is None else [body.index(n) for n in cones]
+    return [body_mask(c, R[i], o[i], body.a[i], body.b[i], body.k[i], body.h[i]) for c in cameras]
 
 
 #: the tracker's pixel tolerances (near / lost thresholds) were set on studio takes where
@@ -528,7 +573,7 @@ def track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], frames
                  body: bd.Body | None = None, pose0: sk.Pose | None = None,
                  bgs: Sequence[BackgroundModel | None] | None = None, work_actor_px: float | None = WORK_ACTOR_PX,
                  model_prior: bool = True, segmenter: str | bool | None = "auto", refine_rig: str = "off",
-                 ) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
+                 floor_shadows: bool = True) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
     """Generator over the take: yields ``(state, frame_index, FrameResult, joints (15,3))``.
 
     Start either from ``init_joints`` (dict name -> (3,) metres: the skeleton is sized and
@@ -543,7 +588,8 @@ def track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], frames
     plates (or the take).  ``work_actor_px``: footage that shows the actor taller than
     this is tracked on frames resized to it (:func:`working_rig`; 0: full resolution).
     The tracker's pixel tolerances follow the actor's size in the images
-    (:func:`with_pixel_scale`).  ``model_prior``, ``segmenter``: see :func:`track_loop`.
+    (:func:`with_pixel_scale`).  ``model_prior``, ``segmenter``, ``floor_shadows``: see
+    :func:`track_loop`.
     ``refine_rig``: :func:`check_rig`'s mode, run before the first frame on the
     ``init_joints`` (or the joints of ``pose0``); its report is ``state.rig``.
     """
@@ -555,7 +601,7 @@ def track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], frames
     tracker = Tracker(skel, body, start.config)
     yield from track_loop(tracker, state, frames, lambda fi: [s.read(fi) for s in sources], start.cameras,
                           start.bgs, pose0, plates=plates, init_joints=init_joints, model_prior=model_prior,
-                          segmenter=segmenter)
+                          segmenter=segmenter, floor_shadows=floor_shadows)
 
 
 def take_start(skel: sk.Skeleton | None = None, body: bd.Body | None = None, pose0: sk.Pose | None = None,
@@ -672,7 +718,7 @@ def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
                read_images: Callable[[int], Sequence[np.ndarray]], cameras: Sequence[Camera],
                bgs: Sequence[BackgroundModel | None], pose0: sk.Pose, plates: Sequence[AnySource | None] | None = None,
                init_joints: Mapping[str, ArrayLike] | None = None, cancel: threading.Event | None = None,
-               model_prior: bool = True, segmenter: str | bool | None = "auto",
+               model_prior: bool = True, segmenter: str | bool | None = "auto", floor_shadows: bool = True,
                ) -> Iterator[tuple[TakeResult, int, FrameResult, np.ndarray]]:
     """The per-frame loop of :func:`track_frames` and of Blender's track job: for each of
     ``frames``, ``read_images(frame)`` (one image per camera), silhouettes and edges
@@ -689,6 +735,10 @@ def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
     plate, a learned person segmenter's mask (one ``core.detector.PersonDetector`` per
     camera, following the actor from frame to frame) is the foreground probability
     instead of the background learnt from the take; ``state.segmenter`` says whether it ran.
+    ``floor_shadows`` (with ``model_prior``): the pixels the plates explain only as a shadow
+    are checked against the other cameras (``core.floor_shadows``: a dark actor in shade
+    is given back, a cast shadow on the floor kept out of the silhouette), where
+    :func:`shadow_floor` finds the calibration's floor; ``state.floor_test`` says whether it ran.
     Yields ``(state, frame, FrameResult, joints (15, 3))``."""
     skel = tracker.skel
     detectors = None
@@ -697,6 +747,11 @@ def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
         from .detector import PersonDetector
         detectors = [PersonDetector(video=True) for _ in cameras]
     frames = list(frames)
+    floor_z = None
+    if model_prior and floor_shadows:
+        J0 = sk.joint_positions(skel, sk.forward_kinematics(skel, pose0), TRC_JOINTS)
+        floor_z, why = shadow_floor(cameras, J0, bgs)
+        state.floor_test = "on" if floor_z is not None else f"off: {why}"
 
     def read(fi):
         """A frame's images and cues (:func:`frame_cues`)."""
@@ -714,8 +769,12 @@ def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
             t0 = time.perf_counter()
             images, cues = read(fi) if nxt is None else nxt.result()
             nxt = None
-            priors = (model_priors(skel, tracker.body, pose0 if n == 0 else tracker.predict(), cameras)
-                      if model_prior else None)
+            pred = pose0 if n == 0 else tracker.predict()
+            priors = model_priors(skel, tracker.body, pred, cameras) if model_prior else None
+            if floor_z is not None:         # no shadow marked around the predicted feet
+                feet = model_priors(skel, tracker.body, pred, cameras,
+                                    cones=[c for c in tracker.body.names if "foot" in c or "toe" in c])
+                cues, _ = floor_shadow_test(cues, cameras, floor_z, feet=feet)
             obs = observe(images, cameras, bgs, pool, priors=priors, detectors=detectors, cues=cues)
             if n + 1 < len(frames):
                 nxt = ahead.submit(read, frames[n + 1])

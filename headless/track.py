@@ -113,6 +113,11 @@ def add_arguments(p):
                    help="find the silhouettes around the body model's predicted projection (a colour "
                         "segmentation in a band around it, the plate deciding where it can) instead of from "
                         "the background model alone (off: the plate alone; default on)")
+    p.add_argument("--floor-test", choices=("on", "off"), default="on",
+                   help="where a plate explains a pixel only as a shadow, ask the other cameras whether its "
+                        "floor point is lit (a dark actor in shade) or in shadow too (a cast shadow); needs "
+                        "plates and the calibration's floor at z = 0, Z up (default on; report.json says "
+                        "whether it ran)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -306,6 +311,7 @@ def run(args):
     prior = getattr(args, "model_prior", "on") == "on"
     init_report["model_prior"] = prior
     segmenter = getattr(args, "segmenter", "auto")
+    floor = getattr(args, "floor_test", "on") == "on"
     start_joints = None
     if args.init == "detect":
         start_joints = _detect_start(cameras, sources, frames, init_report)
@@ -313,14 +319,15 @@ def run(args):
         from ..core.autoinit import auto_track_frames
         tracked = auto_track_frames(cameras, sources, frames, plates=plates, model=args.model,
                                     config=config, report=init_report, work_actor_px=work, actor_model=actor,
-                                    model_prior=prior, segmenter=segmenter,
+                                    model_prior=prior, segmenter=segmenter, floor_shadows=floor,
                                     refine_rig=getattr(args, "refine_rig", "off"))
     else:
         joints = start_joints if start_joints is not None else load_init_joints(args.init_joints, cameras)[1]
         skel, body = actor if actor is not None else (None, None)
         tracked = track_frames(cameras, sources, frames, joints, plates=plates, model=args.model,
                                config=config, work_actor_px=work, skel=skel, body=body, model_prior=prior,
-                               segmenter=segmenter, refine_rig=getattr(args, "refine_rig", "off"))
+                               segmenter=segmenter, refine_rig=getattr(args, "refine_rig", "off"),
+                               floor_shadows=floor)
 
     out = os.path.abspath(args.out)
     parent = os.path.dirname(out)

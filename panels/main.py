@@ -277,6 +277,7 @@ class MOCAP_PT_track(_MocapStepPanel, bpy.types.Panel):
             layout.prop(m, "refine_rig")
             col = layout.column(heading="Silhouettes", align=True)
             col.prop(m, "use_model_prior")
+            col.prop(m, "use_floor_test")
             col.prop(m, "segmenter", text="Segmenter")
             lines = rig_check.summary_lines(scene)
             if lines:

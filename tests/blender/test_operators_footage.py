@@ -350,4 +350,4 @@ def test_plates_in_the_ui(rig, addon, tmp_path):
     log = _draw_all(addon, rig)
     props = [t for k, t in log if k == "prop"]
     assert props.count("plate_path") == 2 and "use_plates" in props
-    assert "use_model_prior" in props and "segmenter" in props
+    assert "use_model_prior" in props and "segmenter" in props and "use_floor_test" in props

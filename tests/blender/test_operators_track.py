@@ -222,11 +222,11 @@ def test_track_panel_switches_reach_the_tracker(ready):
     assert T.make_job(scene).config.limb_flips and T.make_job(scene).config.reinit_after > 0
     assert T.make_job(scene).config.relax_dofs
     job = T.make_job(scene)
-    assert job.model_prior and job.segmenter == "auto"             # the command line's defaults
-    m.use_model_prior, m.segmenter = False, 'off'
+    assert job.model_prior and job.segmenter == "auto" and job.floor_shadows   # the command line's defaults
+    m.use_model_prior, m.segmenter, m.use_floor_test = False, 'off', False
     job = T.make_job(scene)
-    assert not job.model_prior and job.segmenter == "off"
-    m.use_model_prior, m.segmenter = True, 'auto'
+    assert not job.model_prior and job.segmenter == "off" and not job.floor_shadows
+    m.use_model_prior, m.segmenter, m.use_floor_test = True, 'auto', True
     m.use_collisions, m.use_oriented_edges, m.use_particle_filters, m.use_sizing = False, True, True, False
     m.use_limb_flips = m.use_straighten = m.use_reinit = False
     try:

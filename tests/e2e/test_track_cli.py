@@ -57,6 +57,7 @@ def test_track_writes_every_output(tracked):
     assert ext["particle_filters"]["coupled_fraction"] == {}
     assert ext["mirror_hypotheses"]["dofs"] and ext["reinitialisation"]["after_lost_frames"] == 3
     assert ext["folded_arm_hypotheses"]["dofs"] and ext["folded_arm_hypotheses"]["min_deg"] == 30.0
+    assert ext["floor_shadow_test"] == {"on": True, "why_off": ""}       # plates, the studio's floor at z = 0
     # the studio framing (actor under 400 px) is tracked at full resolution
     assert rep["working_resolution"] == [[800, 600]] * 4
     assert all(200 < h < 400 for h in rep["actor_height_px"]), rep["actor_height_px"]
@@ -80,17 +81,19 @@ def test_track_writes_every_output(tracked):
 @pytest.mark.slow
 def test_track_switches_are_reported(tmp_path):
     """--particle-filters --oriented-edges --no-collisions --no-mirror-hypotheses --no-straighten
-    --no-reinit reach the tracker and the report says so, with how often each limb-end filter
+    --no-reinit --floor-test off reach the tracker and the report says so, with how often each limb-end filter
     pulled the fit."""
     out = tmp_path / "on"
     r = cli(*track_args(out, extra=("--no-blend", "--particle-filters", "--oriented-edges", "--no-collisions",
-                                    "--no-mirror-hypotheses", "--no-straighten", "--no-reinit")))
+                                    "--no-mirror-hypotheses", "--no-straighten", "--no-reinit",
+                                    "--floor-test", "off")))
     assert r.returncode == 0, r.stderr[-3000:]
     ext = json.loads((out / "report.json").read_text())["extensions"]
     assert ext["particle_filters"]["on"] and ext["oriented_edges"]["on"] and not ext["collisions"]["on"]
     assert ext["mirror_hypotheses"] == {"dofs": [], "kept_frames": {}}
     assert ext["folded_arm_hypotheses"]["dofs"] == [] and ext["folded_arm_hypotheses"]["kept_frames"] == {}
     assert ext["reinitialisation"]["after_lost_frames"] == 0
+    assert not ext["floor_shadow_test"]["on"]              # asked off: no reason to give
     frac = ext["particle_filters"]["coupled_fraction"]
     assert set(frac) <= {"l_hand", "r_hand", "l_foot", "r_foot", "head"}
     assert all(0.0 <= v <= 1.0 for v in frac.values())
@@ -205,6 +208,7 @@ def test_without_plates_and_without_the_model_prior_a_still_actor_is_reported(tr
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "np" / "report.json").read_text())
     assert rep["model_prior"] is False
+    assert rep["extensions"]["floor_shadow_test"]["on"] is False
     assert 0 in rep["lost"] and len(rep["warnings"]) == 1
     w = rep["warnings"][0]
     assert w.startswith("frame 0: the first pose is flagged lost") and "no background plate" in w
@@ -220,6 +224,8 @@ def test_without_plates_the_silhouettes_are_found_around_the_model(tracked, tmp_
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "np" / "report.json").read_text())
     assert rep["model_prior"] is True and rep["lost"] == [] and rep["warnings"] == []
+    assert rep["extensions"]["floor_shadow_test"] == {"on": False,
+                                                      "why_off": "fewer than two cameras with an empty plate"}
     est = read_trc(str(tmp_path / "np" / "take.trc"))["positions"]
     gt = read_trc(os.path.join(TAKE, "gt", "joints.trc"))["positions"][:len(est)]
     assert evaluate.summary(est, gt)["mpjpe_mm"] < 30.0
