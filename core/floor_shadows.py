@@ -57,6 +57,8 @@ SHADOW_P = 0.5
 #: a floor point is "as the plate" in a camera where the direct background probability is
 #: below this (``features.prior_silhouette``'s sure-background level)
 UNCHANGED_P = 0.05
+#: a shadow darkens the plate by this fraction at least (at the camera's exposure of the moment)
+SHADOW_DARKER = 0.15
 #: px: the "as the plate" masks are eroded by this (calibration error, soft shadow borders)
 ERODE_PX = 3
 #: px: no shadow is marked this close to the model's predicted feet (``feet``)
@@ -100,6 +102,19 @@ def _floor_to_pixels(camera, X, ok, floor_z):
     return uv, vis
 
 
+def _shadow_explained(c):
+    """bool (H, W): the pixels the plate explains only as a shadow (direct probability above
+    :data:`SHADOW_P`, shadow-aware one below it) that are also darker, by :data:`SHADOW_DARKER`
+    at least, than the camera's exposure of the moment makes the plate (the median
+    brightness ratio of the image: an exposure drift or a flicker darkens everything alike,
+    a shadow only its own pixels)."""
+    m = (c.direct > SHADOW_P) & (c.prob < SHADOW_P)
+    if c.ratio is not None:
+        gain = float(np.median(c.ratio[::4, ::4]))
+        m &= c.ratio < gain * (1.0 - SHADOW_DARKER)
+    return m
+
+
 def unchanged_mask(direct: np.ndarray, erode: int = ERODE_PX) -> np.ndarray:
     """uint8 (H, W): 1 where the plate explains the pixel as itself (the direct foreground
     probability below :data:`UNCHANGED_P`), eroded by ``erode`` px."""
@@ -129,8 +144,7 @@ def floor_shadow_test(cues: Sequence[ImageCues], cameras: Sequence[Camera], floo
     if len(cams) != len(cues):
         raise ValueError(f"floor_shadow_test: {len(cues)} cameras' cues for {len(cams)} cameras")
     lit = [None if c.direct is None else unchanged_mask(c.direct, erode) for c in cues]
-    dark = [None if c.direct is None or c.prob is None else ((c.direct > SHADOW_P) & (c.prob < SHADOW_P))
-            for c in cues]
+    dark = [None if c.direct is None or c.prob is None else _shadow_explained(c) for c in cues]
     voters = [j for j, m in enumerate(dark) if m is not None]
     near_feet = [None] * len(cues)
     if feet is not None:

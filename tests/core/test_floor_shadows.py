@@ -184,3 +184,23 @@ def test_no_shadow_is_marked_around_the_models_feet():
         assert not c.shadow[leg].any(), cam.name
         assert c.shadow[shadow].mean() > 0.85, cam.name
         assert (c.prob > 0.5)[leg].mean() > 0.9, cam.name
+
+
+def test_an_exposure_drift_is_no_shadow():
+    """A camera whose exposure drifted from its plate's sees the whole floor darker than
+    the plate, which the plate explains only as a shadow; the other cameras see that floor
+    as their plates, but it is no actor: only pixels darker than the camera's exposure of
+    the moment are tested."""
+    cams = _cameras()
+    cues = _cues(cams)
+    for i, (cam, c) in enumerate(zip(cams, cues)):
+        shadow, leg = _masks(cam)
+        c.ratio = np.full(shadow.shape, 0.9 if i == 0 else 1.0, np.float32)   # cam0 drifted 10% darker
+        c.ratio[shadow] *= 0.5
+        c.ratio[leg] *= 0.3
+    cues[0].direct[:] = 1.0                                  # all of cam0 "only as a shadow"
+    out, _ = floor_shadow_test(cues, cams)
+    shadow, leg = _masks(cams[0])
+    back = out[0].prob > 0.5
+    assert not back[~(shadow | leg)].any()                   # the drifted floor stays background
+    assert back[leg].mean() > 0.9 and not back[shadow].any()
