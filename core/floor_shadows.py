@@ -66,6 +66,8 @@ FOOT_MARGIN_PX = 5
 #: a floor point is in the same shadow in two cameras when they darken it alike: the
 #: natural logs of their brightness ratios to the plates within this (about 15%)
 RATIO_TOL = 0.15
+#: px: the ratios compared are their means over a square of this side
+RATIO_BOX = 5
 
 
 def floor_points(camera: Camera, uv: np.ndarray, floor_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -146,6 +148,10 @@ def floor_shadow_test(cues: Sequence[ImageCues], cameras: Sequence[Camera], floo
     lit = [None if c.direct is None else unchanged_mask(c.direct, erode) for c in cues]
     dark = [None if c.direct is None or c.prob is None else _shadow_explained(c) for c in cues]
     voters = [j for j, m in enumerate(dark) if m is not None]
+    # the brightness ratios compared between cameras, averaged over RATIO_BOX px: a noisy
+    # camera's single pixels agree with anything darkened by chance
+    logr = [None if c.ratio is None or c.direct is None else
+            np.log(np.maximum(cv2.blur(c.ratio, (RATIO_BOX, RATIO_BOX)), 1e-3)) for c in cues]
     near_feet = [None] * len(cues)
     if feet is not None:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * FOOT_MARGIN_PX + 1,) * 2)
@@ -188,13 +194,13 @@ def floor_shadow_test(cues: Sequence[ImageCues], cameras: Sequence[Camera], floo
             continue
         rows, cols, looks, seen = where[i]
         shade = np.zeros(rows.size, bool)
-        ri = None if c.ratio is None else np.log(np.maximum(c.ratio[rows, cols], 1e-3))
+        ri = None if logr[i] is None else logr[i][rows, cols]
         for j, inside, v, u in looks:
             agree = dark[j][v, u] & ~actor[j][v, u]
-            if ri is not None and cues[j].ratio is not None:
+            if ri is not None and logr[j] is not None:
                 # the same floor point darkened alike in both cameras (a leg over its own
                 # shadow is darkened otherwise)
-                rj = np.log(np.maximum(cues[j].ratio[v, u], 1e-3))
+                rj = logr[j][v, u]
                 agree &= np.abs(ri[inside] - rj) < RATIO_TOL
             shade[inside] |= agree
         shade &= ~seen

@@ -132,12 +132,12 @@ def test_a_floor_point_darkened_otherwise_in_another_camera_is_no_shared_shadow(
             c.ratio[leg] = 0.3
         return floor_shadow_test(cues, cams)[0]
     alike = with_ratios(0.5)
-    for cam, c in zip(cams, alike):
-        assert c.shadow[_masks(cam)[0]].mean() > 0.9, cam.name
+    for cam, c in zip(cams, alike):       # all but the disc's rim, whose 5 px means take in the floor
+        assert c.shadow[_masks(cam)[0]].mean() > 0.8, cam.name
     otherwise = with_ratios(0.9)
     assert not otherwise[0].shadow[_masks(cams[0])[0]].any()   # cam0 darkens the disc otherwise than both others
     for cam, c in zip(cams[1:], otherwise[1:]):        # the other two still agree where both see it
-        assert c.shadow[_masks(cam)[0]].mean() > 0.8, cam.name
+        assert c.shadow[_masks(cam)[0]].mean() > 0.7, cam.name
 
 
 def test_a_pixel_whose_floor_point_no_other_camera_sees_goes_to_the_actor():
