@@ -4,25 +4,28 @@ A background model alone (``features.BackgroundModel``) explains a pixel darker 
 plate with the plate's chroma as the plate in shadow.  An actor in shade (dark trousers
 on the side away from a low sun, a teal stripe against a blue-grey wall) looks exactly
 like that, so under hard light his legs are taken for their own cast shadow in one camera
-after another (docs/method.md, "Shadows and the floor").
+after another (docs/method.md §5.1, "Shadows and the floor").
 
-The cameras are calibrated, and a cast shadow lies on the floor.  The pixel of camera i
-that sees a floor shadow sees it at the floor point X where its ray meets the floor
-(z = ``floor_z``, the calibration's Z-up world); every other camera j that sees X sees
-the same shadow there, or the actor in front of it.  A pixel of i that is really a leg
-a metre above the floor has a ray that meets the floor behind the leg, at a floor point
-X that camera j in general sees lit, as in its plate.  So a pixel of camera i that the
-plate explains only as a shadow is given back to the actor when at least one other
-camera sees its floor point X as its own plate (the direct background probability low,
-the mask eroded by ``erode`` px against calibration error and a shadow's soft border).
-Where no camera sees X as its plate and one sees a shadow there (a shadow-explained
-pixel not itself given back to the actor, darkened alike: the same floor point in the
-same shadow has the same brightness ratio to its plate in every camera, which a dark leg
-over its own shadow has not), the pixel is a cast shadow: the silhouette takes it as
-background even inside the model's projection, where a limb the prediction put on its
-own shadow would otherwise hold it.  Where a dark foot stands on its shadow, the few
-centimetres above the floor cannot be told apart this way (their floor points are the
-foot's own in the other cameras): no shadow is marked around the model's predicted feet.
+The cameras are calibrated, and a cast shadow lies on the floor. The pixel of camera i
+that sees a floor shadow sees it at the floor point X where its ray meets the floor (z =
+``floor_z``, the calibration's Z-up world); every other camera j that sees X sees the
+same shadow there, or the actor in front of it. A pixel of i that is really a leg a
+metre above the floor has a ray that meets the floor behind the leg, at a floor point X
+that camera j in general sees lit, as in its plate. So a pixel of camera i that the
+plate explains only as a shadow (and darker than the plate by 15% at least at the
+camera's exposure of the moment: an exposure drift darkens the whole image alike) is
+given back to the actor when at least one other camera sees its floor point X as its own
+plate (the direct background probability low, the mask eroded by ``erode`` px against
+calibration error and a shadow's soft border). Where no camera sees X as its plate and
+one sees a shadow there (a shadow-explained pixel not itself given back to the actor,
+darkened alike: the same floor point in the same shadow has the same brightness ratio to
+its plate in every camera, which a dark leg over its own shadow has not; the ratios are
+compared as 5x5 means, since a noisy camera's single pixels agree by chance), the pixel
+is a cast shadow: the silhouette takes it as background even inside the model's
+projection, where a limb the prediction put on its own shadow would otherwise hold it.
+Where a dark foot stands on its shadow, the few centimetres above the floor cannot be
+told apart this way (their floor points are the foot's own in the other cameras): no
+shadow is marked around the model's predicted feet.
 
 A pixel whose floor point is behind a wall is seen by camera j as the wall: "lit", so
 such a pixel goes to the actor too; and so does a pixel whose floor point no other camera
