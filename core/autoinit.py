@@ -44,6 +44,7 @@ from .errors import MocapInputError
 from .hierarchy import ALL, HIERARCHY
 from .lm import least_squares_lm
 from .orientation import _hier_fit, heading, orientation_search, score_fit
+from .floor_shadows import floor_shadow_test
 from .pipeline import (NO_PLATE_HINT, WORK_ACTOR_PX, _closing, background_models, frame_cues, learnt_from_take,
                        observe, segmenter_on, shadow_floor, track_frames, with_pixel_scale, working_rig)
 from .sizing import LENGTH_PARAMS, lengths_from_params, params_from_lengths, size_body
@@ -539,8 +540,9 @@ def auto_track_frames(cameras: Sequence[Camera], sources: Sequence[AnySource], f
     with ThreadPoolExecutor(max_workers=min(2, len(cameras))) as pool, _closing(detectors):
         def load(fi):
             images = [s.read(fi) for s in sources]
-            cues = frame_cues(images, bgs, prior=False, detectors=detectors, cameras=cameras, floor_z=floor_z,
-                              unseen_is_actor=True)
+            cues = frame_cues(images, bgs, prior=False, detectors=detectors)
+            if floor_z is not None:     # no model yet: a floor point no other camera sees is the actor's
+                cues, _ = floor_shadow_test(cues, cameras, floor_z, unseen_is_actor=True)
             return images, observe(images, cameras, bgs, pool, detectors=detectors, cues=cues)
 
         t0 = time.perf_counter()

@@ -969,20 +969,13 @@ def image_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True, 
         if prob.shape != img.shape[:2]:
             raise MocapInputError(f"compute_features: person probability {prob.shape} does not match "
                                   f"the image {img.shape[:2]}")
-    elif prior:
-        if plate:
-            prob, direct = bg.foreground_probability(img, direct=True, denoised=True)
-            ratio = bg.brightness_ratio(img)
-        elif bg is not None:
-            prob = bg.foreground_probability(img, denoised=True)
-    else:
-        if bg is None:
-            raise MocapInputError("compute_features: needs a background model or a silhouette")
-        if plate:           # the direct map and the ratio for the floor test (core.floor_shadows)
-            prob, direct = bg.foreground_probability(img, direct=True, denoised=True)
-            ratio = bg.brightness_ratio(img)
-        else:
-            prob = bg.foreground_probability(img, denoised=True)
+    elif bg is None and not prior:
+        raise MocapInputError("compute_features: needs a background model or a silhouette")
+    elif plate:             # with the direct map and the ratio (the prior's and the floor test's)
+        prob, direct = bg.foreground_probability(img, direct=True, denoised=True)
+        ratio = bg.brightness_ratio(img)
+    elif bg is not None:
+        prob = bg.foreground_probability(img, denoised=True)
     return ImageCues(prob, direct, edge_strength(img, sigma, rho), den, ratio=ratio)
 
 

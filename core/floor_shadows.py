@@ -92,18 +92,15 @@ def floor_points(camera: Camera, uv: np.ndarray, floor_z: float = 0.0) -> tuple[
     return X, ok
 
 
-def _floor_to_pixels(camera, X, ok, floor_z):
+def _floor_to_pixels(camera, X, ok):
     """Floor points ``X`` (N, 3) (``ok``: defined) in ``camera``: ``(uv (N, 2), visible (N,))``,
-    uv -1 where not visible (behind the camera or undefined).  Camera coordinates column by
-    column (the points' z is ``floor_z``): a (N, 3) @ (3, 3) product is slower."""
-    R, t = camera.R, camera.t
-    x, y = X[:, 0], X[:, 1]
-    c = [R[k, 0] * x + R[k, 1] * y + (R[k, 2] * floor_z + t[k]) for k in range(3)]
-    vis = ok & (c[2] > 1e-9)
+    uv -1 where not visible (behind the camera or undefined); ``Camera.project`` with the
+    camera coordinates computed once for both."""
+    Xc = camera.to_camera(X)
+    vis = ok & (Xc[:, 2] > 1e-9)
     uv = np.full((len(X), 2), -1.0)
     if vis.any():
-        z = c[2][vis]
-        uv[vis] = camera.project_normalized(np.stack([c[0][vis] / z, c[1][vis] / z], axis=1))
+        uv[vis] = camera.project_normalized(Xc[vis, :2] / Xc[vis, 2:])
     return uv, vis
 
 
@@ -168,7 +165,7 @@ def floor_shadow_test(cues: Sequence[ImageCues], cameras: Sequence[Camera], floo
         for j in voters:
             if j == i:
                 continue
-            uv, vis = _floor_to_pixels(cams[j], X, ok, floor_z)
+            uv, vis = _floor_to_pixels(cams[j], X, ok)
             u = np.rint(uv[:, 0]).astype(np.int64)
             v = np.rint(uv[:, 1]).astype(np.int64)
             H, W = dark[j].shape

@@ -190,8 +190,8 @@ class TakeResult:
     init_rms_m: float | None = None
     segmenter: bool = False                            #: the learned person segmenter found the silhouettes
     rig: dict[str, Any] | None = None                  #: check_rig's report (the rig checked / refined), or None
-    #: the floor test on cast shadows (core.floor_shadows): "on", or "off: why" ("" when not asked)
-    floor_test: str = ""
+    #: the floor test on cast shadows (core.floor_shadows): {"on": bool, "why_off": text ("" when not asked)}
+    floor_test: dict[str, Any] = field(default_factory=lambda: {"on": False, "why_off": ""})
 
     def record(self, frame: int, res: FrameResult, joints: np.ndarray) -> None:
         """Append one tracked frame (a tracker FrameResult and its (15, 3) joints)."""
@@ -244,8 +244,7 @@ class TakeResult:
                                  "coupled_fraction": {t: v / n for t, v in sorted(counts.items())}},
             "silhouette_sizing": {"on": on("size_from_silhouettes")},
             "person_segmenter": {"on": bool(self.segmenter)},
-            "floor_shadow_test": {"on": self.floor_test == "on",
-                                  "why_off": self.floor_test[5:] if self.floor_test.startswith("off: ") else ""},
+            "floor_shadow_test": dict(self.floor_test),
         }
 
 
@@ -309,22 +308,15 @@ def camera_cues(img: np.ndarray, bg: BackgroundModel | None, prior: bool = True,
 
 
 def frame_cues(images: Iterable[np.ndarray], bgs: Iterable[BackgroundModel | None], prior: bool = True,
-               detectors: Sequence[PersonDetector] | None = None, cameras: Sequence[Camera] | None = None,
-               floor_z: float | None = None, unseen_is_actor: bool = False) -> list[ImageCues]:
+               detectors: Sequence[PersonDetector] | None = None) -> list[ImageCues]:
     """:func:`camera_cues` of every camera of a frame: what :func:`observe` needs before the
-    body model's projection is known (track_loop computes the next frame's during a fit).
-    ``cameras`` and ``floor_z`` (the floor's height, None: no floor test): the pixels the
-    plates explain only as a shadow are checked against the other cameras
-    (``floor_shadows.floor_shadow_test``, with ``unseen_is_actor``)."""
-    cues = [camera_cues(img, bg, prior, None if detectors is None else detectors[ci])
+    body model's projection is known (track_loop computes the next frame's during a fit)."""
+    return [camera_cues(img, bg, prior, None if detectors is None else detectors[ci])
             for ci, (img, bg) in enumerate(zip(images, bgs))]
-    if floor_z is not None and cameras is not None:
-        cues, _ = floor_shadow_test(cues, cameras, floor_z, unseen_is_actor=unseen_is_actor)
-    return cues
 
 
 #: m: the floor test (:func:`shadow_floor`) assumes the calibration's floor, z = 0, when the
-#: start pose's lowest joint is within this of it
+#: start pose's lowest joint is within this of it and every camera is higher than this
 FLOOR_TOLERANCE_M = 0.2
 
 
@@ -751,7 +743,8 @@ def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
     if model_prior and floor_shadows:
         J0 = sk.joint_positions(skel, sk.forward_kinematics(skel, pose0), TRC_JOINTS)
         floor_z, why = shadow_floor(cameras, J0, bgs)
-        state.floor_test = "on" if floor_z is not None else f"off: {why}"
+        state.floor_test = {"on": floor_z is not None, "why_off": why}
+    feet_cones = [c for c in tracker.body.names if "foot" in c or "toe" in c]
 
     def read(fi):
         """A frame's images and cues (:func:`frame_cues`)."""
@@ -772,8 +765,7 @@ def track_loop(tracker: Tracker, state: TakeResult, frames: Iterable[int],
             pred = pose0 if n == 0 else tracker.predict()
             priors = model_priors(skel, tracker.body, pred, cameras) if model_prior else None
             if floor_z is not None:         # no shadow marked around the predicted feet
-                feet = model_priors(skel, tracker.body, pred, cameras,
-                                    cones=[c for c in tracker.body.names if "foot" in c or "toe" in c])
+                feet = model_priors(skel, tracker.body, pred, cameras, cones=feet_cones)
                 cues, _ = floor_shadow_test(cues, cameras, floor_z, feet=feet)
             obs = observe(images, cameras, bgs, pool, priors=priors, detectors=detectors, cues=cues)
             if n + 1 < len(frames):
